@@ -1,0 +1,109 @@
+"""The actor loop, written once against small interfaces; the Zenoh wiring is in actors/main.py.
+
+An :class:`Actor` steps one env with a behaviour policy and cuts what happens
+into Rollout messages: contiguous pieces of one episode, at most ``unroll``
+transitions each (whole episodes with ``unroll=0``). Weights switch only at a
+piece boundary, so every piece was produced by exactly one policy version.
+
+    actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)
+    while not stopping():
+        actor.step()
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from common.envs import crashed
+from common.wire import Rollout, from_numpy
+
+__all__ = ["Actor", "EpisodeStats", "WeightsSource"]
+
+
+class WeightsSource(Protocol):
+    def latest(self):
+        """The newest Weights message received, or None."""
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    actor_id: int
+    episode_id: int
+    episode_return: float
+    length: int
+    crashed: bool
+
+
+class Actor:
+    def __init__(self, env, policy, sink: Callable[[Rollout], None], weights: WeightsSource | None,
+                 actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None):
+        self.env, self.policy, self.sink, self.weights = env, policy, sink, weights
+        self.actor_id, self.unroll, self.on_episode = actor_id, unroll, on_episode
+        self.seq = 0
+        self.episode_id = 0
+        self.env_steps = 0
+        self._obs, _ = env.reset()
+        self._episode_return = 0.0
+        self._episode_len = 0
+        self._start_piece()
+
+    def _start_piece(self) -> None:
+        self._switch_weights()
+        self._piece_offset = self._episode_len
+        self._obs_buf = [np.asarray(self._obs, dtype=np.float32)]
+        self._act_buf: list[int] = []
+        self._rew_buf: list[float] = []
+        self._logp_buf: list[float] = []
+
+    def _switch_weights(self) -> None:
+        if self.weights is None:
+            return
+        msg = self.weights.latest()
+        if msg is not None and int(msg.version) != self.policy.version:
+            self.policy.load(msg)
+
+    def step(self) -> None:
+        """One env step; publishes a piece when it is full or the episode ends."""
+        action, logp = self.policy.select_action(self._obs_buf[-1])
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.env_steps += 1
+        self._episode_return += float(reward)
+        self._episode_len += 1
+        self._obs = obs
+        self._obs_buf.append(np.asarray(obs, dtype=np.float32))
+        self._act_buf.append(action)
+        self._rew_buf.append(float(reward))
+        self._logp_buf.append(logp)
+        done = bool(terminated or truncated)
+        full = bool(self.unroll) and len(self._act_buf) >= self.unroll
+        if done or full:
+            self._send(bool(terminated), bool(truncated) and not terminated, crashed(info) if done else False)
+        if done:
+            if self.on_episode:
+                self.on_episode(EpisodeStats(self.actor_id, self.episode_id, self._episode_return,
+                                             self._episode_len, crashed(info)))
+            self.episode_id += 1
+            self._episode_return, self._episode_len = 0.0, 0
+            self._obs, _ = self.env.reset()
+        if done or full:
+            self._start_piece()
+
+    def _send(self, terminated: bool, truncated: bool, crash: bool) -> None:
+        msg = Rollout(
+            actor_id=self.actor_id, episode_id=self.episode_id, seq=self.seq,
+            policy_version=max(self.policy.version, 0), step_offset=self._piece_offset,
+            observations=from_numpy(np.stack(self._obs_buf)),
+            actions=from_numpy(np.asarray(self._act_buf, dtype=np.int64)),
+            rewards=from_numpy(np.asarray(self._rew_buf, dtype=np.float32)),
+            log_probs=from_numpy(np.asarray(self._logp_buf, dtype=np.float32)),
+            terminated=terminated, truncated=truncated,
+            episode_return=self._episode_return if (terminated or truncated) else 0.0,
+            crashed=crash, wall_time=time.time(), actor_env_steps=self.env_steps,
+        )
+        self.seq += 1
+        self._act_buf, self._rew_buf, self._logp_buf = [], [], []
+        self.sink(msg)

@@ -1,0 +1,77 @@
+"""Behaviour policies: ``select_action(obs) -> (action, log_prob)`` and ``load(weights)``.
+
+    >>> pol = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.0), seed=0)
+    >>> a, logp = pol.select_action(np.zeros(4, np.float32)); logp
+    0.0
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from actors.exploration import Constant
+from common.networks import q_network
+from common.weights import load_into
+
+__all__ = ["EpsilonGreedyPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy"]
+
+
+class EpsilonGreedyPolicy:
+    """argmax_a Q(x, a; theta) with probability 1-eps, else a uniform action."""
+
+    def __init__(self, net: torch.nn.Module, n_actions: int, epsilon, seed: int = 0):
+        self.net, self.n_actions, self.epsilon = net, n_actions, epsilon
+        self.rng = np.random.default_rng(seed)
+        self.steps = 0
+        self.version = -1
+
+    def load(self, weights) -> None:
+        load_into(self.net, weights)
+        self.version = int(weights.version)
+
+    @torch.no_grad()
+    def greedy(self, obs: np.ndarray) -> int:
+        q = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))
+        return int(q.argmax(dim=1).item())
+
+    def select_action(self, obs: np.ndarray) -> tuple[int, float]:
+        eps = float(self.epsilon(self.steps))
+        self.steps += 1
+        greedy = self.greedy(obs)
+        action = int(self.rng.integers(self.n_actions)) if self.rng.random() < eps else greedy
+        p = eps / self.n_actions + (1.0 - eps) * (action == greedy)
+        return action, math.log(p)
+
+
+class ConstantPolicy:
+    """Always the same action (the always-stay baseline of lane switching)."""
+
+    version = 0
+
+    def __init__(self, action: int):
+        self.action = action
+
+    def select_action(self, obs) -> tuple[int, float]:
+        return self.action, 0.0
+
+
+class RandomPolicy:
+    """Uniform actions: the baseline for envs that have no 'stay' action."""
+
+    version = 0
+
+    def __init__(self, n_actions: int, seed: int = 0):
+        self.n_actions, self.rng = n_actions, np.random.default_rng(seed)
+
+    def select_action(self, obs) -> tuple[int, float]:
+        return int(self.rng.integers(self.n_actions)), -math.log(self.n_actions)
+
+
+def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed: int = 0):
+    """The acting policy of ``cfg.algo`` (weights arrive later through ``load``)."""
+    if cfg.algo == "dqn":
+        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, cfg.dqn.hidden), n_actions, epsilon, seed)
+    raise ValueError(f"algo={cfg.algo!r} has no behaviour policy; choose one of ['dqn']")

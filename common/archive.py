@@ -1,0 +1,183 @@
+"""MCAP archives of the bus: every message, its key as the channel, protobuf schemas registered.
+
+Writing: start, register, add, finish (:class:`ArchiveWriter`). Reading streams
+records, so an archive whose writer was killed before ``finish()`` still gives
+back every complete chunk (:func:`read_messages`).
+
+    with ArchiveWriter("run.mcap", metadata={"config": {"json": "..."}}) as w:
+        w.add("lanebus/demo/metrics/actor/0", payload_bytes, log_time_ns)
+    for m in read_messages("run.mcap"):
+        print(m.topic, m.type_name, len(m.data))
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from common import keys
+from common.wire import MESSAGE_TYPES
+
+__all__ = ["ArchiveWriter", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
+           "summarize", "COMPRESSIONS"]
+
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+class ArchiveWriter:
+    """Writes bus messages to one MCAP file; thread-safe; flushes a chunk at least every
+    ``flush_seconds`` so a crash loses at most that much."""
+
+    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
+                 compression: str = "zstd", chunk_size: int = 1 << 20, flush_seconds: float = 2.0):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression={compression!r} is not valid; choose one of {list(COMPRESSIONS)}")
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression])
+        self._writer.start(profile="", library="lanebus")
+        self._lock = threading.Lock()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self._flush_seconds = flush_seconds
+        self._last_flush = time.monotonic()
+        self._finished = False
+        for name, data in (metadata or {}).items():
+            self._writer.add_metadata(name, data)
+
+    def __enter__(self) -> "ArchiveWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.finish()
+
+    def _channel(self, topic: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            type_name = keys.message_type(topic)
+            schema = self._schemas.get(type_name)
+            if schema is None:
+                cls = MESSAGE_TYPES[type_name]
+                schema = self._writer.register_schema(
+                    name=cls.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
+                    data=build_file_descriptor_set(cls).SerializeToString())
+                self._schemas[type_name] = schema
+            channel = self._writer.register_channel(topic=topic, message_encoding=MessageEncoding.Protobuf,
+                                                    schema_id=schema)
+            self._channels[topic] = channel
+        return channel
+
+    def add(self, topic: str, data: bytes, log_time_ns: int | None = None, publish_time_ns: int | None = None) -> None:
+        """Append one message; ``topic`` must be a lanebus data key (its type picks the schema)."""
+        now = time.time_ns()
+        with self._lock:
+            if self._finished:
+                raise RuntimeError(f"archive {self.path} is finished")
+            channel = self._channel(topic)
+            seq = self.counts.get(topic, 0)
+            self._writer.add_message(channel_id=channel, log_time=log_time_ns or now,
+                                     publish_time=publish_time_ns or log_time_ns or now, data=data, sequence=seq)
+            self.counts[topic] = seq + 1
+            if time.monotonic() - self._last_flush > self._flush_seconds:
+                self._writer.flush()
+                self._last_flush = time.monotonic()
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        with self._lock:
+            self._writer.add_metadata(name, data)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def finish(self) -> None:
+        with self._lock:
+            if self._finished:
+                return
+            self._finished = True
+            self._writer.finish()
+            self._file.close()
+
+
+@dataclass(frozen=True)
+class ArchivedMessage:
+    topic: str
+    type_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+
+def _records(path: str | Path) -> Iterator[object]:
+    """Every complete record; stops quietly at a cut-off end (a writer that never finished)."""
+    with open(path, "rb") as f:
+        reader = StreamReader(f, record_size_limit=None)
+        try:
+            yield from reader.records
+        except (McapError, EOFError, ValueError):
+            return
+
+
+def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[ArchivedMessage]:
+    """Messages in file order (log-time order per writer); schema names come from the file."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for record in _records(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            ch = channels.get(record.channel_id)
+            if ch is None or (topics is not None and ch.topic not in topics):
+                continue
+            schema = schemas.get(ch.schema_id)
+            name = schema.name.rpartition(".")[2] if schema else ""
+            yield ArchivedMessage(ch.topic, name, record.log_time, record.publish_time, record.sequence,
+                                  bytes(record.data))
+
+
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    return {r.name: dict(r.metadata) for r in _records(path) if isinstance(r, Metadata)}
+
+
+@dataclass
+class ArchiveSummary:
+    path: str
+    messages: int = 0
+    bytes: int = 0
+    start_ns: int | None = None
+    end_ns: int | None = None
+    channels: dict[str, dict] = field(default_factory=dict)
+    metadata: list[str] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        return 0.0 if self.start_ns is None else (self.end_ns - self.start_ns) / 1e9
+
+
+def summarize(path: str | Path) -> ArchiveSummary:
+    """Channels with their schema names and message counts, the time span, the metadata names."""
+    s = ArchiveSummary(path=str(path))
+    for m in read_messages(path):
+        ch = s.channels.setdefault(m.topic, {"schema": f"lanebus.{m.type_name}", "messages": 0, "bytes": 0})
+        ch["messages"] += 1
+        ch["bytes"] += len(m.data)
+        s.messages += 1
+        s.bytes += len(m.data)
+        s.start_ns = m.log_time_ns if s.start_ns is None else min(s.start_ns, m.log_time_ns)
+        s.end_ns = m.log_time_ns if s.end_ns is None else max(s.end_ns, m.log_time_ns)
+    s.metadata = sorted(read_metadata(path))
+    return s

@@ -1,0 +1,171 @@
+"""Zenoh wiring: one :class:`Bus` per process owns its session and everything declared on it.
+
+A run has one Zenoh router (``lanebus train`` embeds it; ``lanebus router``
+runs it alone); every role is a client of that router, multicast scouting off.
+Clients were chosen over peers because a client's session opens only after
+the router has sent it every existing subscription, so no first message is
+dropped (see DESIGN.md, "Topology").
+
+    with Bus(BusConfig(connect="tcp/127.0.0.1:7450"), run="demo", role="actor", ident=0) as bus:
+        pub = bus.publisher(keys.rollout("demo", 0))
+        bus.subscribe(keys.weights("demo"), "Weights", on_weights)
+        pub.put(wire.encode(msg))
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import Counter
+from typing import Callable
+
+import zenoh
+
+from common import keys
+from common.config import BusConfig
+from common.wire import WireError, decode, encode
+
+__all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
+
+log = logging.getLogger("lanebus.bus")
+zenoh.init_log_from_env_or("error")
+
+
+class BusError(RuntimeError):
+    """The bus could not be opened; the message says where it tried and what to change."""
+
+
+class DropCounter:
+    """Counts malformed messages by kind and logs the first of each kind once."""
+
+    def __init__(self, role: str):
+        self.role = role
+        self.counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def drop(self, kind: str, key: str, detail: str) -> None:
+        with self._lock:
+            self.counts[kind] += 1
+            first = self.counts[kind] == 1
+        if first:
+            log.warning("%s dropped a malformed message on %s (%s): %s; further ones are counted only",
+                        self.role, key, kind, detail)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None) -> zenoh.Config:
+    conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    if mode != "router":
+        conf.insert_json5("connect/endpoints", json.dumps([bus.connect]))
+    return conf
+
+
+def _open(bus: BusConfig, mode: str, listen: str | None) -> zenoh.Session:
+    try:
+        return zenoh.open(zenoh_config(bus, mode, listen))
+    except zenoh.ZError as exc:
+        where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
+        hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
+                else "is `lanebus train` (or `lanebus router`) running? pass --bus.connect ENDPOINT")
+        raise BusError(f"could not {where}: {exc}; {hint}") from None
+
+
+class Bus:
+    """A process's Zenoh session, its liveliness token, publishers and decoding subscribers."""
+
+    def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
+                 listen: str | None = None, token: bool = True):
+        self.run, self.role, self.ident = run, role, ident
+        self.drops = DropCounter(f"{role}/{ident}")
+        self.session = _open(bus, mode, listen)
+        self._declared: list = []
+        self._token = self.session.liveliness().declare_token(keys.alive(run, role, ident)) if token else None
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def publisher(self, key: str, drop_when_busy: bool = False):
+        """A reliable publisher; it blocks rather than drop unless ``drop_when_busy``."""
+        cc = zenoh.CongestionControl.DROP if drop_when_busy else zenoh.CongestionControl.BLOCK
+        pub = self.session.declare_publisher(key, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE)
+        self._declared.append(pub)
+        return pub
+
+    def subscribe(self, key: str, type_name: str | None, callback: Callable) -> None:
+        """Call ``callback(key, message)`` for each well-formed message on ``key``.
+
+        ``type_name`` None: the type follows from each sample's key (see keys.message_type).
+        Malformed messages are counted in ``self.drops`` and dropped; the callback's own
+        exceptions are counted too, so a bad message can never kill the process.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            try:
+                msg = decode(type_name or keys.message_type(k), sample.payload.to_bytes())
+                callback(k, msg)
+            except WireError as exc:
+                self.drops.drop(exc.kind, k, str(exc))
+            except ValueError as exc:
+                self.drops.drop("bad_key_or_value", k, str(exc))
+            except Exception as exc:  # a crash here would silently stop Zenoh's delivery thread
+                log.exception("handler for %s failed", k)
+                self.drops.drop("handler_error", k, repr(exc))
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None]) -> None:
+        self._declared.append(self.session.declare_subscriber(key, callback))
+
+    def serve(self, key: str, reply: Callable[[], object | None]) -> None:
+        """Answer queries on ``key`` with ``reply()`` (a message, or None for no answer yet)."""
+
+        def on_query(query: zenoh.Query) -> None:
+            msg = reply()
+            if msg is not None:
+                query.reply(key, encode(msg))
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    def query(self, key: str, type_name: str, timeout: float = 1.0):
+        """The first well-formed reply to a query on ``key``, or None."""
+        for answer in self.session.get(key, timeout=timeout):
+            sample = answer.ok
+            if sample is None:
+                continue
+            try:
+                return decode(type_name, sample.payload.to_bytes())
+            except WireError as exc:
+                self.drops.drop(exc.kind, key, str(exc))
+        return None
+
+    def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> None:
+        """``callback(token_key, alive)`` for tokens under ``key``, present ones included."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._declared.append(self.session.liveliness().declare_subscriber(key, on_sample, history=True))
+
+    def close(self) -> None:
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except zenoh.ZError:
+                pass
+        self._declared.clear()
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        self.session.close()

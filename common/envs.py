@@ -1,0 +1,93 @@
+"""The env factory: lane switching on a 3-lane highway, or any gymnasium id.
+
+``lanebus/LaneSwitch-v0`` is highway-env's highway scenario with 3 lanes and
+lateral control only: the ego car keeps its speed and the policy picks
+left / stay / right. Importing this module registers it.
+
+    >>> env = make_env(EnvConfig(id="CartPole-v1"), seed=0)
+    >>> env_spec(env)
+    ((4,), 2)
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from common.config import EnvConfig
+
+__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "crashed", "lane_switch_config"]
+
+LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
+
+
+def lane_switch_config(observation: str = "kinematics", vehicles: int = 5) -> dict:
+    """highway-env config: 3 lanes, lateral meta-actions, K-car kinematics or an occupancy grid."""
+    if observation == "kinematics":
+        obs = {
+            "type": "Kinematics",
+            "vehicles_count": vehicles,  # fixed size: absent cars are zero rows with presence 0
+            "features": ["presence", "x", "y", "vx", "vy"],
+            "absolute": False,
+            "normalize": True,
+            "order": "sorted",
+        }
+    elif observation == "occupancy":
+        obs = {
+            "type": "OccupancyGrid",
+            "features": ["presence", "vx", "vy"],
+            "grid_size": [[-27.5, 27.5], [-27.5, 27.5]],
+            "grid_step": [5, 5],
+            "absolute": False,
+        }
+    else:
+        raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
+    return {
+        "lanes_count": 3,
+        "observation": obs,
+        "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True},
+    }
+
+
+def _make_lane_switch(observation: str = "kinematics", vehicles: int = 5, base: str = "highway-fast-v0",
+                      render_mode=None):
+    import highway_env  # noqa: F401  (registers highway-v0 and highway-fast-v0)
+
+    return gym.make(base, config=lane_switch_config(observation, vehicles), render_mode=render_mode)
+
+
+if LANE_SWITCH_ID not in gym.registry:
+    gym.register(id=LANE_SWITCH_ID, entry_point="common.envs:_make_lane_switch")
+
+
+def make_env(cfg: EnvConfig, seed: int | None = None, render_mode=None) -> gym.Env:
+    """The env a config names, reset once with ``seed``; ValueError naming the id if unknown."""
+    if cfg.id == LANE_SWITCH_ID:
+        env = gym.make(cfg.id, observation=cfg.observation, vehicles=cfg.vehicles, base=cfg.base,
+                       render_mode=render_mode)
+    else:
+        if cfg.id not in gym.registry:
+            close = [k for k in gym.registry if cfg.id.lower().split("-")[0] in k.lower()][:5]
+            raise ValueError(f"env id {cfg.id!r} is not registered with gymnasium"
+                             + (f"; did you mean one of {close}?" if close else ""))
+        env = gym.make(cfg.id, render_mode=render_mode)
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        raise ValueError(f"env {cfg.id!r} has action space {env.action_space}; lanebus needs Discrete actions")
+    env.reset(seed=seed)
+    return env
+
+
+def env_spec(env: gym.Env) -> tuple[tuple[int, ...], int]:
+    """(observation shape, number of actions)."""
+    return tuple(env.observation_space.shape), int(env.action_space.n)
+
+
+def stay_action(env: gym.Env) -> int | None:
+    """The index of 'stay in lane' for lane switching; None for envs that have no such action."""
+    action_type = getattr(env.unwrapped, "action_type", None)
+    indexes = getattr(action_type, "actions_indexes", None)
+    return int(indexes["IDLE"]) if indexes and "IDLE" in indexes else None
+
+
+def crashed(info: dict) -> bool:
+    return bool(np.any(info.get("crashed", False)))

@@ -1,0 +1,107 @@
+"""Every Zenoh key expression of lanebus, and the message type each one carries.
+
+No other module writes a key string. A run's keys all live under
+``lanebus/<run>/``, so ``lanebus/<run>/**`` is everything a run said.
+
+    >>> rollout("demo", 3)
+    'lanebus/demo/rollout/3'
+    >>> message_type("lanebus/demo/metrics/actor/0")
+    'Metrics'
+"""
+
+from __future__ import annotations
+
+import re
+
+__all__ = [
+    "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
+    "all_metrics", "credit", "control", "alive", "all_alive", "message_type", "alive_role",
+    "validate_run_name",
+]
+
+ROOT = "lanebus"
+_RUN_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+# The second path segment under the run names the message type.
+_TYPE_OF_SEGMENT = {
+    "rollout": "Rollout",
+    "weights": "Weights",
+    "metrics": "Metrics",
+    "credit": "Credit",
+    "control": "Control",
+}
+
+
+def validate_run_name(run: str) -> str:
+    """Return ``run`` if it can be a key segment, else raise ValueError naming the rule."""
+    if not _RUN_NAME.match(run):
+        raise ValueError(
+            f"run name {run!r} must be non-empty and use only letters, digits, '_', '.', '-'"
+        )
+    return run
+
+
+def run_prefix(run: str) -> str:
+    return f"{ROOT}/{validate_run_name(run)}"
+
+
+def everything(run: str) -> str:
+    """Every message of a run (what the recorder and the monitor subscribe to)."""
+    return f"{run_prefix(run)}/**"
+
+
+def rollout(run: str, actor_id: int) -> str:
+    return f"{run_prefix(run)}/rollout/{int(actor_id)}"
+
+
+def rollouts(run: str) -> str:
+    return f"{run_prefix(run)}/rollout/*"
+
+
+def weights(run: str) -> str:
+    """Weights broadcasts; the learner's queryable answers on the same key."""
+    return f"{run_prefix(run)}/weights"
+
+
+def metrics(run: str, role: str, ident: int) -> str:
+    return f"{run_prefix(run)}/metrics/{role}/{int(ident)}"
+
+
+def all_metrics(run: str) -> str:
+    return f"{run_prefix(run)}/metrics/**"
+
+
+def credit(run: str) -> str:
+    return f"{run_prefix(run)}/credit"
+
+
+def control(run: str) -> str:
+    return f"{run_prefix(run)}/control"
+
+
+def alive(run: str, role: str, ident: int) -> str:
+    """A liveliness token key: held by a process for as long as it lives.
+
+    Liveliness tokens live apart from data: a plain subscriber on the run never sees them.
+    """
+    return f"{run_prefix(run)}/alive/{role}/{int(ident)}"
+
+
+def all_alive(run: str) -> str:
+    return f"{run_prefix(run)}/alive/**"
+
+
+def alive_role(key: str) -> tuple[str, int]:
+    """(role, id) of a liveliness key made by :func:`alive`."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[0] != ROOT or parts[2] != "alive":
+        raise ValueError(f"not a lanebus liveliness key: {key!r}")
+    return parts[3], int(parts[4])
+
+
+def message_type(key: str) -> str:
+    """Name of the protobuf message carried on ``key``; ValueError if it is not a lanebus key."""
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT or parts[2] not in _TYPE_OF_SEGMENT:
+        raise ValueError(f"not a lanebus data key: {key!r}")
+    return _TYPE_OF_SEGMENT[parts[2]]

@@ -1,0 +1,173 @@
+"""Frozen dataclass configs <-> TOML files and command-line flags.
+
+A config is a frozen dataclass whose fields carry a one-line ``help`` in their
+metadata (see :func:`option`); nested dataclasses are TOML tables and dotted
+flags (``--dqn.lr 1e-3``). Precedence: defaults < TOML file < flags.
+
+    >>> @dataclass(frozen=True)
+    ... class Demo:
+    ...     lr: float = option(1e-3, "learning rate")
+    >>> from_dict(Demo, {"lr": 0.5}).lr
+    0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tomllib
+import typing
+from dataclasses import dataclass, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ConfigError", "option", "from_dict", "to_dict", "load_toml", "add_arguments",
+           "overrides_from_args", "merge", "dumps_json"]
+
+
+class ConfigError(ValueError):
+    """A config key or value that is not valid; the message names it and the valid choices."""
+
+
+def option(default: Any, help: str, choices: typing.Sequence[Any] | None = None, flag: str | None = None):
+    """A config field with its help text, optional allowed values and an optional short flag."""
+    meta = {"help": help, "choices": tuple(choices) if choices else None, "flag": flag}
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("use a tuple default for sequences: configs are frozen")
+    if is_dataclass(default):
+        return dataclasses.field(default_factory=lambda: default, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _hints(cls) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "1", "yes", "false", "0", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ConfigError(f"{where}: expected true or false, got {value!r}")
+    if hint in (int, float, str):
+        if hint is int and isinstance(value, float) and not value.is_integer():
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        try:
+            return hint(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}") from None
+    if origin is tuple:
+        (item, *_rest) = typing.get_args(hint)
+        if isinstance(value, str):
+            value = [v for v in value.replace(",", " ").split() if v]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return tuple(_coerce(v, item, where) for v in value)
+    return value
+
+
+def from_dict(cls, data: dict[str, Any], where: str = ""):
+    """Build ``cls`` from a nested dict, checking every key and value."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or cls.__name__}: expected a table, got {data!r}")
+    hints = _hints(cls)
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown config key {where + unknown[0]!r}; valid keys here: {sorted(known)}")
+    kwargs = {}
+    for name, value in data.items():
+        f, hint, path = known[name], hints[name], f"{where}{name}"
+        if is_dataclass(hint):
+            kwargs[name] = from_dict(hint, value, path + ".")
+            continue
+        value = _coerce(value, hint, path)
+        choices = f.metadata.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{path}={value!r} is not valid; choose one of {list(choices)}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def to_dict(config) -> dict[str, Any]:
+    out = {}
+    for f in fields(config):
+        v = getattr(config, f.name)
+        out[f.name] = to_dict(v) if is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+
+
+def _walk(cls, prefix=""):
+    hints = _hints(cls)
+    for f in fields(cls):
+        hint = hints[f.name]
+        if is_dataclass(hint):
+            yield from _walk(hint, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", f, hint
+
+
+def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None) -> None:
+    """One flag per leaf field of ``cls``, with its help, type and choices; default: unset."""
+    defaults = defaults if defaults is not None else cls()
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    for path, f, hint in _walk(cls):
+        section = path.rpartition(".")[0]
+        group = groups.setdefault(section, parser.add_argument_group(section or "run") if section else parser)
+        value = defaults
+        for part in path.split("."):
+            value = getattr(value, part)
+        shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
+        names = [f"--{path.replace('_', '-')}"]
+        if f.metadata.get("flag"):
+            names.insert(0, f.metadata["flag"])
+        kwargs: dict[str, Any] = dict(dest="cfg:" + path, default=argparse.SUPPRESS,
+                                      help=f"{f.metadata.get('help', '')} (default: {shown})")
+        if f.metadata.get("choices"):
+            kwargs["choices"] = f.metadata["choices"]
+        if typing.get_origin(hint) is tuple:
+            kwargs["nargs"] = "+"
+            kwargs["metavar"] = typing.get_args(hint)[0].__name__.upper()
+        elif hint is bool:
+            kwargs["metavar"] = "true|false"
+        else:
+            kwargs["metavar"] = hint.__name__.upper()
+        group.add_argument(*names, **kwargs)
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The nested dict of config flags the user actually gave."""
+    out: dict[str, Any] = {}
+    for dest, value in vars(args).items():
+        if not dest.startswith("cfg:"):
+            continue
+        node = out
+        *parents, leaf = dest[4:].split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    return out
+
+
+def dumps_json(config) -> str:
+    return json.dumps(to_dict(config), indent=2, sort_keys=True)

@@ -1,0 +1,133 @@
+"""The ``lanebus`` command line: parsing lives here, each verb calls a typed ``main``.
+
+    lanebus train --env CartPole-v1 --steps 20000
+    lanebus inspect runs/local-20261213-120000/archive.mcap
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from common.config import RunConfig
+from common.options import ConfigError, add_arguments, from_dict, load_toml, merge, overrides_from_args, to_dict
+
+__all__ = ["main", "build_parser", "resolve_config"]
+
+ROLES = {
+    "train": "a whole local run: router, recorder, learner and actors as processes, then evaluation",
+    "actor": "one actor process: drives an env and publishes rollouts (started by train)",
+    "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
+    "record": "the recorder process: archives every message of a run to MCAP (started by train)",
+    "inspect": "print an MCAP archive's channels, message counts, time span, schemas and metadata",
+    "eval": "evaluate a checkpoint on fixed seeds beside the baseline policy",
+}
+
+
+def _config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="a TOML (or JSON) file of config values; flags override it")
+    add_arguments(p, RunConfig)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lanebus", description="Distributed actor-learner deep RL over Zenoh, archived to MCAP.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="roles:\n" + "\n".join(f"  {k:<9} {v}" for k, v in ROLES.items()))
+    parser.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"],
+                        help="logging level of this process (default: warning)")
+    sub = parser.add_subparsers(dest="role", metavar="ROLE", required=True)
+    for name, help_text in ROLES.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == "inspect":
+            p.add_argument("archive", help="path of an .mcap file written by the recorder")
+            p.add_argument("--json", action="store_true", help="print the summary as JSON")
+            continue
+        _config_args(p)
+        if name == "train":
+            p.add_argument("--quiet", action="store_true", help="no progress bars or summary table")
+        elif name == "actor":
+            p.add_argument("--id", type=int, required=True, help="this actor's id, 0..actors-1")
+        elif name == "learner":
+            p.add_argument("--run-dir", required=True, help="folder for the checkpoint and the summary")
+        elif name == "record":
+            p.add_argument("--archive", required=True, help="path of the .mcap file to write")
+            p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"],
+                           help="MCAP chunk compression (default: zstd)")
+        elif name == "eval":
+            p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner")
+    return parser
+
+
+def resolve_config(args: argparse.Namespace) -> RunConfig:
+    """Defaults < the --config file < flags."""
+    data: dict = {}
+    if args.config:
+        path = Path(args.config)
+        data = json.loads(path.read_text()) if path.suffix == ".json" else load_toml(path)
+    return from_dict(RunConfig, merge(data, overrides_from_args(args)))
+
+
+def _sigterm_as_interrupt() -> None:
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        if args.role == "inspect":
+            from deploy.inspect_archive import inspect_archive
+
+            print(inspect_archive(args.archive, as_json=args.json))
+            return 0
+        cfg = resolve_config(args)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        parser.exit(2, f"lanebus: error: {exc}\n")
+    _sigterm_as_interrupt()
+    try:
+        if args.role == "train":
+            from deploy.launcher import train
+
+            train(cfg, quiet=args.quiet)
+        elif args.role == "actor":
+            from actors.main import run_actor
+
+            run_actor(cfg, args.id)
+        elif args.role == "learner":
+            from learner.main import run_learner
+
+            run_learner(cfg, args.run_dir)
+        elif args.role == "record":
+            from deploy.recorder import run_recorder
+
+            run_recorder(cfg, args.archive, compression=args.compression)
+        elif args.role == "eval":
+            from actors.evaluate import evaluate_run
+            from deploy.launcher import format_summary
+
+            results = evaluate_run(cfg, args.checkpoint)
+            print(json.dumps([r.as_dict() for r in results], indent=2))
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:
+        from common.bus import BusError
+        from deploy.launcher import RunFailed
+
+        if isinstance(exc, (BusError, RunFailed, TimeoutError)):
+            print(f"lanebus {args.role}: error: {exc}", file=sys.stderr)
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""``lanebus train``: a whole local run, each role its own OS process, talking only over Zenoh.
+
+The launcher embeds the run's Zenoh router (listening on ``bus.listen``),
+starts the recorder, then the learner, then the actors (waiting for each
+one's liveliness token), shows a progress bar from the learner's metrics,
+and when the learner reaches the budget stops everyone in order (actors,
+learner, recorder) and evaluates the checkpoint on fixed seeds.
+
+    summary = train(RunConfig(steps=2000))
+    print(summary["run_dir"], summary["eval"])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from actors.evaluate import evaluate_run
+from common import keys, wire
+from common.bus import Bus
+from common.config import RunConfig, auto_actor_count
+from common.options import dumps_json
+from deploy.recorder import ARCHIVE_NAME
+from learner.main import CHECKPOINT_NAME, SUMMARY_NAME
+
+__all__ = ["train", "RunFailed", "make_run_dir"]
+
+
+class RunFailed(RuntimeError):
+    """A role process died or never came up; the message holds the tail of its log."""
+
+
+class _Role:
+    def __init__(self, name: str, argv: list[str], log_path: Path):
+        self.name, self.log_path = name, log_path
+        self._log = open(log_path, "wb")
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def failed(self) -> bool:
+        return self.proc.poll() not in (None, 0)
+
+    def tail(self, lines: int = 25) -> str:
+        self._log.flush()
+        text = self.log_path.read_text(errors="replace").splitlines()[-lines:]
+        return f"--- last lines of {self.log_path} ---\n" + "\n".join(text)
+
+    def wait(self, timeout: float) -> bool:
+        try:
+            self.proc.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def end(self, timeout: float = 10.0) -> None:
+        """Ask the process (ours, by pid) to end; kill it if it does not."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            if not self.wait(timeout):
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
+def make_run_dir(cfg: RunConfig) -> Path:
+    """``<out>/<run>-<timestamp>``: a fresh folder per run, never overwriting an earlier one."""
+    base = Path(cfg.out) / f"{cfg.run}-{time.strftime('%Y%m%d-%H%M%S')}"
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = Path(f"{base}-{n}")
+    path.mkdir(parents=True)
+    return path
+
+
+class _Watch:
+    """What the launcher sees of the run: liveliness, the learner's metrics, FINISHED."""
+
+    def __init__(self):
+        self.alive: set[tuple[str, int]] = set()
+        self.learner: dict[str, float] = {}
+        self.finished = threading.Event()
+        self.cond = threading.Condition()
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        with self.cond:
+            (self.alive.add if alive else self.alive.discard)(keys.alive_role(key))
+            self.cond.notify_all()
+
+    def on_metrics(self, _key: str, msg) -> None:
+        if msg.role == "learner":
+            self.learner = dict(msg.values)
+
+    def on_control(self, _key: str, msg) -> None:
+        if msg.command == wire.Control.FINISHED:
+            self.finished.set()
+
+
+def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    with watch.cond:
+        while not set(who) <= watch.alive:
+            for r in roles:
+                if r.proc.poll() is not None:
+                    raise RunFailed(f"{r.name} exited with code {r.proc.returncode} while starting\n{r.tail()}")
+            if time.monotonic() > deadline:
+                missing = sorted(set(who) - watch.alive)
+                raise RunFailed(f"{missing} did not come up on the bus within {timeout:.0f} s")
+            watch.cond.wait(0.1)
+
+
+def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
+    """Run learner, actors and recorder to the step budget, then evaluate; returns the summary."""
+    cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors))
+    run_dir = make_run_dir(cfg)
+    (run_dir / "logs").mkdir()
+    config_path = run_dir / "config.json"
+    config_path.write_text(dumps_json(cfg))
+    role_cmd = [sys.executable, "-m", "deploy.cli"]
+    common_args = ["--config", str(config_path)]
+    watch = _Watch()
+    roles: list[_Role] = []
+    out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
+
+    def start(name: str, role: str, extra: list[str]) -> _Role:
+        r = _Role(name, role_cmd + [role] + common_args + extra, run_dir / "logs" / f"{name}.log")
+        roles.append(r)
+        return r
+
+    with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen) as bus:
+        bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
+        bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
+        bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)
+        control = bus.publisher(keys.control(cfg.run))
+        out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
+        try:
+            recorder = start("recorder", "record", ["--archive", str(run_dir / ARCHIVE_NAME)])
+            _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
+            learner = start("learner", "learner", ["--run-dir", str(run_dir)])
+            _wait_alive(watch, [("learner", 0)], roles, start_timeout)
+            actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
+            _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
+            t0 = time.monotonic()
+            with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
+                while not watch.finished.wait(0.25):
+                    for r in roles:
+                        if r.proc.poll() is not None:
+                            raise RunFailed(f"{r.name} exited with code {r.proc.returncode}\n{r.tail()}")
+                    m = watch.learner
+                    bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
+                    bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
+                                     "return": f"{m.get('charts/mean_return', float('nan')):.2f}",
+                                     "steps/s": f"{m.get('learner/steps_per_s', 0):.0f}",
+                                     "updates": int(m.get("learner/updates", 0)),
+                                     "version": int(m.get("policy/version", 0))}, refresh=False)
+                    bar.refresh()
+                bar.n = cfg.steps
+                bar.refresh()
+            train_s = time.monotonic() - t0
+            for a in actors:  # they stop on FINISHED by themselves
+                if not a.wait(30.0):
+                    a.end()
+            control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete",
+                                                 wall_time=time.time())))
+            if not learner.wait(60.0) or learner.failed():
+                raise RunFailed(f"learner did not stop cleanly\n{learner.tail()}")
+            if not recorder.wait(60.0) or recorder.failed():
+                raise RunFailed(f"recorder did not stop cleanly\n{recorder.tail()}")
+        except BaseException:
+            try:
+                control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
+                                                     wall_time=time.time())))
+                time.sleep(1.0)
+            finally:
+                for r in reversed(roles):
+                    r.end()
+            raise
+        for r in roles:
+            r.end()
+    learner_summary = json.loads((run_dir / SUMMARY_NAME).read_text())
+    with tqdm(total=2 * cfg.eval.episodes, unit="ep", disable=quiet, desc="eval") as bar:
+        results = evaluate_run(cfg, run_dir / CHECKPOINT_NAME, progress=bar.update)
+    summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
+               "eval": [r.as_dict() for r in results], "checkpoint": str(run_dir / CHECKPOINT_NAME),
+               "archive": str(run_dir / ARCHIVE_NAME)}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    out(format_summary(summary))
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    rows = [f"{'policy':<16} {'mean return':>12} {'± std':>8} {'crash rate':>11} {'mean length':>12}"]
+    for r in summary["eval"]:
+        rows.append(f"{r['policy']:<16} {r['mean_return']:>12.2f} {r['std_return']:>8.2f} "
+                    f"{r['crash_rate']:>11.2f} {r['mean_length']:>12.1f}")
+    n = summary["eval"][0]["episodes"]
+    return "\n".join([f"evaluation over {n} fixed seeds:", *rows,
+                      f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
+                      f"archive: {summary['archive']}  (lanebus inspect {summary['archive']})"])

@@ -1,0 +1,65 @@
+"""The recorder role: every message on ``lanebus/<run>/**`` into one MCAP archive.
+
+The bytes are stored as they crossed the bus, on a channel named by their key,
+with the protobuf schema of their type registered; the run's resolved config
+is the archive's ``config`` metadata. It stops on a STOP control message (which
+it archives too), then finishes the file.
+
+    counts = run_recorder(cfg, "runs/local/archive.mcap")
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+from common import keys, wire
+from common.archive import ArchiveWriter
+from common.bus import Bus
+from common.config import RunConfig
+from common.options import dumps_json
+
+__all__ = ["run_recorder", "ARCHIVE_NAME"]
+
+log = logging.getLogger("lanebus.recorder")
+ARCHIVE_NAME = "archive.mcap"
+
+
+def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", grace_s: float = 0.5,
+                 ready: threading.Event | None = None) -> dict[str, int]:
+    """Record until STOP; returns message counts per channel."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+    metadata = {"config": {"json": dumps_json(cfg)}, "run": {"name": cfg.run, "started": str(time.time())}}
+    with ArchiveWriter(path, metadata=metadata, compression=compression) as archive, \
+            Bus(cfg.bus, cfg.run, "recorder", 0, token=False) as bus:
+
+        def on_sample(sample) -> None:
+            key = str(sample.key_expr)
+            data = sample.payload.to_bytes()
+            try:
+                archive.add(key, data)
+            except ValueError as exc:  # not a lanebus data key: no schema to store it under
+                bus.drops.drop("unknown_key", key, str(exc))
+                return
+            if key == keys.control(cfg.run):
+                try:
+                    if wire.decode("Control", data).command == wire.Control.STOP:
+                        stop.set()
+                except wire.WireError as exc:
+                    bus.drops.drop(exc.kind, key, str(exc))
+
+        bus.subscribe_raw(keys.everything(cfg.run), on_sample)
+        # The token comes after the subscription: whoever sees it knows recording has begun.
+        token = bus.session.liveliness().declare_token(keys.alive(cfg.run, "recorder", 0))
+        if ready is not None:
+            ready.set()
+        stop.wait()
+        time.sleep(grace_s)  # messages already in flight from other roles
+        token.undeclare()
+        counts = dict(archive.counts)
+    log.info("recorder wrote %d messages to %s", sum(counts.values()), path)
+    return counts

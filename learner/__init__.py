@@ -1,0 +1,1 @@
+"""The learner: drains rollouts off the bus, trains, and broadcasts versioned weights."""

@@ -1,0 +1,149 @@
+"""DQN (Mnih et al. 2015): TD targets from a target network theta_old, mini-batch SGD on the TD loss.
+
+The losses are pure functions of tensors; :class:`DQNLearner` only schedules them.
+
+    target(x, a, x') = r + gamma * max_a' Q(x', a'; theta_old) * (1 - terminated)
+    Double DQN:        r + gamma * Q(x', argmax_a' Q(x', a'; theta); theta_old) * (1 - terminated)
+
+    >>> td_target(torch.tensor([1.0, 1.0]), torch.tensor([[2.0, 3.0], [5.0, 4.0]]),
+    ...           torch.tensor([False, True]), gamma=0.5)
+    tensor([2.5000, 1.0000])
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from common.config import DQNConfig
+from common.networks import q_network
+from learner.replay import Batch, ReplayBuffer
+
+__all__ = ["td_target", "td_loss", "DQNLearner", "DQNTrainer", "updates_due", "insert_limit"]
+
+
+def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor, gamma: float,
+              next_q_online: torch.Tensor | None = None) -> torch.Tensor:
+    """r + gamma * Q_old(x', a*) masked at terminal states; a* = argmax of the target net's Q,
+    or of ``next_q_online`` (Double DQN). Truncation is not termination: pass terminated only."""
+    if next_q_online is None:
+        next_value = next_q_target.max(dim=1).values
+    else:
+        next_value = next_q_target.gather(1, next_q_online.argmax(dim=1, keepdim=True)).squeeze(1)
+    return rewards + gamma * next_value * (~terminated).to(rewards.dtype)
+
+
+def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: str = "huber") -> torch.Tensor:
+    """Mean TD loss between Q(x, a; theta) and the (detached) target."""
+    chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+    if kind == "huber":
+        return F.smooth_l1_loss(chosen, target.detach())
+    if kind == "mse":
+        return F.mse_loss(chosen, target.detach())
+    raise ValueError(f"loss={kind!r} is not valid; choose one of ['huber', 'mse']")
+
+
+class DQNLearner:
+    """Online and target Q-networks, Adam, and one SGD step per :meth:`update`."""
+
+    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0):
+        torch.manual_seed(seed)
+        self.cfg = cfg
+        self.q = q_network(obs_shape, n_actions, cfg.hidden)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        self.updates = 0
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        obs = torch.from_numpy(batch.obs)
+        next_obs = torch.from_numpy(batch.next_obs)
+        rewards = torch.from_numpy(batch.rewards)
+        terminated = torch.from_numpy(batch.terminated)
+        actions = torch.from_numpy(batch.actions)
+        with torch.no_grad():
+            next_q_target = self.q_target(next_obs)
+            next_q_online = self.q(next_obs) if self.cfg.double else None
+            target = td_target(rewards, next_q_target, terminated, self.cfg.gamma, next_q_online)
+        q = self.q(obs)
+        loss = td_loss(q, actions, target, self.cfg.loss)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = (torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
+                     if self.cfg.max_grad_norm > 0 else torch.tensor(float("nan")))
+        self.opt.step()
+        self.updates += 1
+        if self.updates % self.cfg.target_update_interval == 0:
+            self.refresh_target()
+        return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()),
+                "losses/grad_norm": float(grad_norm)}
+
+    @torch.no_grad()
+    def refresh_target(self) -> None:
+        """theta_old <- tau * theta + (1 - tau) * theta_old (tau = 1: a hard copy)."""
+        tau = self.cfg.tau
+        for p_old, p in zip(self.q_target.parameters(), self.q.parameters()):
+            p_old.mul_(1.0 - tau).add_(p, alpha=tau)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.q.state_dict()
+
+
+def updates_due(inserted: int, cfg: DQNConfig) -> int:
+    """Total updates the samples-per-insert ratio asks for after ``inserted`` transitions."""
+    if inserted < cfg.learning_starts:
+        return 0
+    return int((inserted - cfg.learning_starts + 1) * cfg.updates_per_step)
+
+
+def insert_limit(updates: int, cfg: DQNConfig) -> int:
+    """Transitions the learner accepts before it has caught up on updates (0: no limit)."""
+    if cfg.updates_per_step <= 0:
+        return 0
+    return cfg.learning_starts + int(np.ceil(updates / cfg.updates_per_step)) + cfg.credit_slack
+
+
+class DQNTrainer:
+    """The DQN side of the learner loop: replay in, updates at the samples-per-insert ratio out.
+
+    Implements :class:`learner.algorithm.Trainer`; the version bumps every ``weights_every`` updates.
+    """
+
+    algo = "dqn"
+
+    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0):
+        self.cfg = cfg
+        self.learner = DQNLearner(obs_shape, n_actions, cfg, seed)
+        self.replay = ReplayBuffer(cfg.buffer_size, obs_shape)
+        self.rng = np.random.default_rng(seed)
+        self.version = 0
+        self.last: dict[str, float] = {}
+
+    def observe(self, msg, arrays) -> None:
+        self.replay.add_rollout(arrays["observations"], arrays["actions"], arrays["rewards"], msg.terminated)
+
+    def train(self, max_updates: int = 64) -> int:
+        """Do up to ``max_updates`` of the updates that are due; returns how many were done."""
+        due = updates_due(self.replay.inserted, self.cfg) - self.learner.updates
+        done = 0
+        while done < min(due, max_updates):
+            self.last = self.learner.update(self.replay.sample(self.cfg.batch_size, self.rng))
+            done += 1
+            if self.learner.updates % self.cfg.weights_every == 0:
+                self.version += 1
+        return done
+
+    @property
+    def updates(self) -> int:
+        return self.learner.updates
+
+    def insert_limit(self) -> int:
+        return insert_limit(self.learner.updates, self.cfg)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.learner.state_dict()
+
+    def metrics(self) -> dict[str, float]:
+        return {**self.last, "replay/size": float(len(self.replay))}

@@ -1,0 +1,134 @@
+"""The learner role: ingest -> trainer -> versioned weights, credits, metrics, checkpoint.
+
+It answers weight queries (late joiners get the current weights at once),
+broadcasts weights whenever the trainer's version bumps, publishes credits so
+actors wait instead of flooding it, and at the env-step budget writes a
+checkpoint and announces FINISHED; it keeps draining until STOP so every
+rollout an actor sent is counted.
+
+    summary = run_learner(cfg, run_dir)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+from common import keys, wire
+from common.bus import Bus
+from common.config import RunConfig
+from common.envs import env_spec, make_env
+from common.networks import set_single_thread
+from common.options import to_dict
+from common.weights import save_checkpoint, to_message
+from learner.algorithm import make_trainer
+from learner.ingest import RolloutIngest
+
+__all__ = ["run_learner", "CHECKPOINT_NAME", "SUMMARY_NAME"]
+
+log = logging.getLogger("lanebus.learner")
+CHECKPOINT_NAME = "checkpoint.safetensors"
+SUMMARY_NAME = "learner_summary.json"
+
+
+def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5) -> dict:
+    set_single_thread()
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    env = make_env(cfg.env, seed=cfg.seed)
+    obs_shape, n_actions = env_spec(env)
+    env.close()
+    trainer = make_trainer(cfg, obs_shape, n_actions)
+    ingest = RolloutIngest(obs_shape)
+    stop = threading.Event()
+    recent_returns: deque[float] = deque(maxlen=20)
+    recent_crashes: deque[float] = deque(maxlen=20)
+    counts = {"env_steps": 0, "episodes": 0, "weights_published": 0, "lag_sum": 0, "lag_max": 0}
+
+    def on_control(_key, msg):
+        if msg.command == wire.Control.STOP:
+            stop.set()
+
+    with Bus(cfg.bus, cfg.run, "learner", 0) as bus:
+        weights_pub = bus.publisher(keys.weights(cfg.run))
+        credit_pub = bus.publisher(keys.credit(cfg.run))
+        control_pub = bus.publisher(keys.control(cfg.run))
+        metrics_pub = bus.publisher(keys.metrics(cfg.run, "learner", 0))
+        current = {"weights": to_message(trainer.state_dict(), trainer.version, trainer.algo, 0)}
+        bus.serve(keys.weights(cfg.run), lambda: current["weights"])
+        bus.subscribe(keys.control(cfg.run), "Control", on_control)
+        bus.subscribe(keys.rollouts(cfg.run), "Rollout", ingest.on_message)
+
+        def publish_weights():
+            msg = to_message(trainer.state_dict(), trainer.version, trainer.algo, trainer.updates)
+            current["weights"] = msg
+            weights_pub.put(wire.encode(msg))
+            counts["weights_published"] += 1
+
+        def publish_credit():
+            credit_pub.put(wire.encode(wire.Credit(insert_limit=trainer.insert_limit(),
+                                                   inserted=counts["env_steps"], wall_time=time.time())))
+
+        start = time.monotonic()
+
+        def metrics(final: bool = False) -> dict[str, float]:
+            elapsed = max(time.monotonic() - start, 1e-9)
+            pieces = max(ingest.stats()["ingest/rollouts"], 1.0)
+            values = {
+                **trainer.metrics(), **ingest.stats(),
+                "learner/env_steps": counts["env_steps"], "learner/episodes": counts["episodes"],
+                "learner/steps_per_s": counts["env_steps"] / elapsed, "learner/updates": trainer.updates,
+                "learner/updates_per_s": trainer.updates / elapsed, "policy/version": trainer.version,
+                "policy/lag_mean": counts["lag_sum"] / pieces, "policy/lag_max": counts["lag_max"],
+                "learner/weights_published": counts["weights_published"], "bus/dropped": bus.drops.total,
+                **{f"bus/dropped/{k}": float(v) for k, v in bus.drops.counts.items()},
+            }
+            if recent_returns:
+                values["charts/mean_return"] = sum(recent_returns) / len(recent_returns)
+                values["charts/crash_rate"] = sum(recent_crashes) / len(recent_crashes)
+            if final:
+                values["learner/final"] = 1.0
+            metrics_pub.put(wire.encode(wire.Metrics(role="learner", id=0, wall_time=time.time(), values=values)))
+            return values
+
+        publish_weights()
+        publish_credit()
+        finished, last_metrics, last_credit = False, 0.0, 0
+        while not stop.is_set():
+            for msg, arrays in ingest.drain(timeout=0.005):
+                counts["env_steps"] += len(arrays["actions"])
+                lag = trainer.version - msg.policy_version
+                counts["lag_sum"] += lag
+                counts["lag_max"] = max(counts["lag_max"], lag)
+                if msg.terminated or msg.truncated:
+                    counts["episodes"] += 1
+                    recent_returns.append(msg.episode_return)
+                    recent_crashes.append(float(msg.crashed))
+                trainer.observe(msg, arrays)
+            if not finished:
+                version = trainer.version
+                trainer.train(max_updates=64)
+                if trainer.version != version:
+                    publish_weights()
+                if trainer.insert_limit() != last_credit:
+                    last_credit = trainer.insert_limit()
+                    publish_credit()
+                if counts["env_steps"] >= cfg.steps:
+                    finished = True
+                    publish_weights()
+                    save_checkpoint(run_dir / CHECKPOINT_NAME, trainer.state_dict(),
+                                    {"algo": trainer.algo, "version": trainer.version, "updates": trainer.updates,
+                                     "env_steps": counts["env_steps"], "config": to_dict(cfg)})
+                    control_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
+                                                             reason=f"budget of {cfg.steps} env steps reached")))
+            if time.monotonic() - last_metrics > metrics_period:
+                last_metrics = time.monotonic()
+                metrics()
+        summary = metrics(final=True)
+        summary["learner/finished"] = float(finished)
+    (run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2, sort_keys=True))
+    return summary
