@@ -27,7 +27,7 @@ class LinearDecay:
     duration: int
 
     def __call__(self, step: int) -> float:
-        if self.duration <= 0:
+        if self.duration <= 0 or step >= self.duration:
             return self.end
         frac = min(1.0, step / self.duration)
         return self.start + frac * (self.end - self.start)

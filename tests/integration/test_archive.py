@@ -1,0 +1,84 @@
+"""Real MCAP files: every message back, decodable without lanebus, and a killed writer's file recovers."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from common import keys, wire
+from common.archive import ArchiveWriter, read_messages, read_metadata, summarize
+from deploy.inspect_archive import inspect_archive
+
+
+def _write(path, n=50, **kw):
+    with ArchiveWriter(path, metadata={"config": {"json": '{"steps": 5}'}}, **kw) as w:
+        for i in range(n):
+            w.add(keys.metrics("r", "actor", i % 2), wire.encode(wire.Metrics(role="actor", id=i % 2,
+                                                                               values={"i": float(i)})))
+        w.add(keys.weights("r"), wire.encode(wire.Weights(version=1, tensors=[
+            wire.Tensor(name="w", array=wire.from_numpy(np.arange(6, dtype=np.float32)))])))
+
+
+def test_round_trip_and_summary(tmp_path):
+    path = tmp_path / "a.mcap"
+    _write(path)
+    msgs = list(read_messages(path))
+    assert len(msgs) == 51
+    values = [wire.decode("Metrics", m.data).values["i"] for m in msgs if m.type_name == "Metrics"]
+    assert values == [float(i) for i in range(50)]
+    s = summarize(path)
+    assert s.channels[keys.metrics("r", "actor", 0)]["messages"] == 25
+    assert s.channels[keys.weights("r")]["schema"] == "lanebus.Weights"
+    assert read_metadata(path)["config"]["json"] == '{"steps": 5}'
+    text = inspect_archive(path)
+    assert "lanebus/r/metrics/actor/1" in text and "lanebus.Metrics" in text and "51" in text
+
+
+def test_any_protobuf_reader_decodes_the_archive_without_lanebus(tmp_path):
+    path = tmp_path / "a.mcap"
+    _write(path, n=4)
+    # A fresh interpreter that never imports lanebus: schemas come from the file alone.
+    code = textwrap.dedent(f"""
+        import sys
+        from mcap.reader import make_reader
+        from mcap_protobuf.decoder import DecoderFactory
+        with open({str(path)!r}, "rb") as f:
+            out = [(c.topic, type(m).__name__, s.name) for s, c, _, m in
+                   make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+        assert not any(k in sys.modules for k in ("common", "actors", "learner", "deploy")), sys.modules.keys()
+        print(len(out), out[-1])
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                         env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("5 ('lanebus/r/weights', 'Weights', 'lanebus.Weights')")
+    with open(path, "rb") as f:
+        decoded = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert list(decoded[-1].tensors[0].array.shape) == [6]
+
+
+def test_a_writer_killed_before_finish_leaves_every_flushed_chunk_readable(tmp_path):
+    path = tmp_path / "killed.mcap"
+    code = textwrap.dedent(f"""
+        import os
+        from common import keys, wire
+        from common.archive import ArchiveWriter
+        w = ArchiveWriter({str(path)!r}, chunk_size=1 << 10, flush_seconds=0.0)
+        for i in range(300):
+            w.add(keys.metrics("r", "actor", 0), wire.encode(wire.Metrics(values={{"i": float(i)}})))
+        os._exit(9)  # no finish(): no summary, no footer
+    """)
+    subprocess.run([sys.executable, "-c", code], check=False)
+    with open(path, "rb") as f:
+        try:
+            list(make_reader(f).iter_messages())
+            seekable_ok = True
+        except Exception:
+            seekable_ok = False
+    recovered = [wire.decode("Metrics", m.data).values["i"] for m in read_messages(path)]
+    assert not seekable_ok or len(recovered) == 300
+    assert recovered == [float(i) for i in range(len(recovered))] and len(recovered) == 300

@@ -1,0 +1,77 @@
+"""Real Zenoh sessions on loopback: malformed input is counted, late joiners get weights, liveliness."""
+
+import threading
+import time
+
+import numpy as np
+
+from common import keys, wire
+from common.bus import Bus
+
+
+def _wait(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+def test_malformed_messages_are_counted_and_dropped_never_fatal(router):
+    got = []
+    with Bus(router, "test", "learner", 0) as sub, Bus(router, "test", "actor", 0) as pub_bus:
+        sub.subscribe(keys.rollouts("test"), "Rollout", lambda k, m: got.append(wire.check_rollout(m)))
+        pub = pub_bus.publisher(keys.rollout("test", 0))
+        good = wire.Rollout(observations=wire.from_numpy(np.zeros((2, 3), np.float32)),
+                            actions=wire.from_numpy(np.zeros(1, np.int64)),
+                            rewards=wire.from_numpy(np.zeros(1, np.float32)),
+                            log_probs=wire.from_numpy(np.zeros(1, np.float32)))
+        bad_shape = wire.Rollout()
+        bad_shape.CopyFrom(good)
+        bad_shape.observations.CopyFrom(wire.from_numpy(np.zeros((5, 3), np.float32)))
+        pub.put(b"\xff\xfe garbage")
+        pub.put(wire.encode(bad_shape))
+        pub.put(wire.encode(good))
+        assert _wait(lambda: len(got) == 1 and sub.drops.total == 2)
+        assert sub.drops.counts == {"undecodable": 1, "bad_rollout": 1}
+
+
+def test_a_late_joiner_gets_the_current_weights_from_the_queryable(router):
+    current = wire.Weights(version=7, algo="dqn",
+                           tensors=[wire.Tensor(name="w", array=wire.from_numpy(np.ones(3, np.float32)))])
+    with Bus(router, "test", "learner", 0) as learner:
+        learner.serve(keys.weights("test"), lambda: current)
+        time.sleep(0.2)
+        with Bus(router, "test", "actor", 5) as late:
+            answer = late.query(keys.weights("test"), "Weights", timeout=2.0)
+    assert answer is not None and answer.version == 7
+    assert np.array_equal(wire.to_numpy(answer.tensors[0].array), np.ones(3, np.float32))
+
+
+def test_liveliness_shows_arrivals_and_departures(router):
+    seen: dict = {}
+    changed = threading.Event()
+
+    def on_alive(key, alive):
+        seen[keys.alive_role(key)] = alive
+        changed.set()
+
+    with Bus(router, "test", "monitor", 0, token=False) as watcher:
+        watcher.watch_alive(keys.all_alive("test"), on_alive)
+        actor = Bus(router, "test", "actor", 2)
+        assert _wait(lambda: seen.get(("actor", 2)) is True)
+        actor.close()
+        assert _wait(lambda: seen.get(("actor", 2)) is False, timeout=3.0)
+
+
+def test_a_plain_subscriber_on_the_run_sees_data_but_not_liveliness(router):
+    got = []
+    with Bus(router, "test", "recorder", 0, token=False) as rec:
+        rec.subscribe_raw(keys.everything("test"), lambda s: got.append(str(s.key_expr)))
+        with Bus(router, "test", "actor", 1) as actor:
+            actor.publisher(keys.metrics("test", "actor", 1)).put(
+                wire.encode(wire.Metrics(role="actor", id=1, values={"x": 1.0})))
+            assert _wait(lambda: len(got) == 1)
+        time.sleep(0.3)
+    assert got == [keys.metrics("test", "actor", 1)]

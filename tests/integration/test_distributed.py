@@ -1,0 +1,57 @@
+"""Two actor processes, a learner and a recorder on a real Zenoh router: nothing is lost.
+
+Checks, from the archive and the learner's own counts: weights reach every actor,
+every rollout sequence number reaches the learner with no gap, and the archive
+holds every rollout and weights message that was published.
+"""
+
+from collections import defaultdict
+from pathlib import Path
+
+from common import keys, wire
+from common.archive import read_messages, read_metadata
+from common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
+from deploy.launcher import train
+
+
+def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
+    cfg = RunConfig(run="dist", steps=3000, actors=2, out=str(tmp_path), env=EnvConfig(id="CartPole-v1"),
+                    dqn=DQNConfig(hidden=(32, 32), learning_starts=200, weights_every=25, unroll=8),
+                    bus=BusConfig(connect=endpoint, listen=endpoint), eval=EvalConfig(episodes=2))
+    summary = train(cfg, quiet=True)
+    archive = Path(summary["archive"])
+    learner = summary["learner"]
+
+    seqs, versions_used = defaultdict(list), defaultdict(set)
+    actor_final, weights_in_archive, controls = {}, 0, []
+    for m in read_messages(archive):
+        if m.type_name == "Rollout":
+            r = wire.decode("Rollout", m.data)
+            assert m.topic == keys.rollout("dist", r.actor_id)
+            seqs[r.actor_id].append(r.seq)
+            versions_used[r.actor_id].add(r.policy_version)
+        elif m.type_name == "Weights":
+            weights_in_archive += 1
+        elif m.type_name == "Metrics" and m.topic.startswith(keys.metrics("dist", "actor", 0)[:-1]):
+            v = wire.decode("Metrics", m.data)
+            if v.values.get("actor/final"):
+                actor_final[v.id] = dict(v.values)
+        elif m.type_name == "Control":
+            controls.append(wire.decode("Control", m.data).command)
+
+    assert sorted(actor_final) == [0, 1], "each actor's last metrics message is archived"
+    for a in (0, 1):
+        published = int(actor_final[a]["actor/rollouts_published"])
+        assert published > 0
+        assert seqs[a] == list(range(published)), f"actor {a}: archive must hold seq 0..{published - 1}"
+        assert learner[f"ingest/rollouts/{a}"] == published, f"actor {a}: learner missed rollouts"
+        assert actor_final[a]["actor/weights_received"] >= 2  # the queryable's answer + broadcasts
+        assert actor_final[a]["policy/version"] > 0 and max(versions_used[a]) > 0
+    assert learner["ingest/seq_gaps"] == 0 and learner["ingest/out_of_order"] == 0
+    assert learner["bus/dropped"] == 0
+    assert weights_in_archive == learner["learner/weights_published"] >= 2
+    assert learner["learner/env_steps"] >= cfg.steps and learner["learner/updates"] > 0
+    assert controls == [wire.Control.FINISHED, wire.Control.STOP]
+    assert '"steps": 3000' in read_metadata(archive)["config"]["json"]
+    assert Path(summary["checkpoint"]).is_file()
+    assert [r["policy"] for r in summary["eval"]] == ["dqn (greedy)", "random"]

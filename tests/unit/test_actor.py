@@ -1,0 +1,58 @@
+"""The actor cuts real CartPole episodes into contiguous, gap-free pieces (sink: a list)."""
+
+import numpy as np
+
+from actors.actor import Actor
+from actors.exploration import Constant, LinearDecay, apex_epsilon, epsilon_schedule
+from actors.policies import EpsilonGreedyPolicy, RandomPolicy
+from common.config import DQNConfig, EnvConfig
+from common.envs import make_env
+from common.networks import q_network
+from common.wire import rollout_arrays
+
+
+def test_pieces_cover_each_episode_exactly_once():
+    env = make_env(EnvConfig(id="CartPole-v1"), seed=0)
+    sent, episodes = [], []
+    actor = Actor(env, RandomPolicy(2, seed=0), sent.append, None, actor_id=3, unroll=5,
+                  on_episode=episodes.append)
+    while len(episodes) < 3:
+        actor.step()
+    assert [m.seq for m in sent] == list(range(len(sent)))
+    for ep in episodes:
+        pieces = [m for m in sent if m.episode_id == ep.episode_id]
+        arrays = [rollout_arrays(m) for m in pieces]
+        assert sum(len(a["actions"]) for a in arrays) == ep.length
+        assert [m.step_offset for m in pieces] == list(np.cumsum([0] + [len(a["actions"]) for a in arrays[:-1]]))
+        for prev, nxt in zip(arrays, arrays[1:]):  # contiguous: a piece starts where the last one ended
+            assert np.array_equal(prev["observations"][-1], nxt["observations"][0])
+        assert all(len(a["actions"]) <= 5 for a in arrays)
+        assert not any(m.terminated or m.truncated for m in pieces[:-1])
+        assert pieces[-1].terminated and pieces[-1].episode_return == ep.episode_return
+        assert np.isclose(sum(a["rewards"].sum() for a in arrays), ep.episode_return)
+    assert all(m.actor_id == 3 for m in sent)
+
+
+def test_whole_episode_pieces_with_unroll_zero():
+    env = make_env(EnvConfig(id="CartPole-v1"), seed=1)
+    sent = []
+    actor = Actor(env, RandomPolicy(2, seed=1), sent.append, None, unroll=0)
+    while not sent:
+        actor.step()
+    assert sent[0].terminated and sent[0].step_offset == 0 and len(rollout_arrays(sent[0])["actions"]) == actor.env_steps
+
+
+def test_epsilon_greedy_log_probs_are_the_behaviour_probabilities():
+    pol = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.5), seed=0)
+    greedy = pol.greedy(np.zeros(4, np.float32))
+    for _ in range(20):
+        a, logp = pol.select_action(np.zeros(4, np.float32))
+        assert np.isclose(np.exp(logp), 0.75 if a == greedy else 0.25)
+
+
+def test_apex_spread_and_single_actor_decay():
+    eps = [apex_epsilon(i, 4) for i in range(4)]
+    assert eps[0] == 0.4 and np.isclose(eps[-1], 0.4 ** 8) and eps == sorted(eps, reverse=True)
+    single = epsilon_schedule(0, 1, DQNConfig(epsilon_start=1.0, epsilon_final=0.1, exploration_fraction=0.5), 100)
+    assert isinstance(single, LinearDecay) and single(0) == 1.0 and np.isclose(single(25), 0.55) and single(80) == 0.1
+    assert epsilon_schedule(2, 3, DQNConfig(), 100)(0) == apex_epsilon(2, 3)

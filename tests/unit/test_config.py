@@ -1,0 +1,40 @@
+import pytest
+
+from common.config import RunConfig
+from common.options import ConfigError, from_dict
+from deploy.cli import build_parser, resolve_config
+
+
+def test_flags_override_the_toml_file_which_overrides_defaults(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('steps = 123\nenv.id = "CartPole-v1"\n[dqn]\nlr = 0.01\nhidden = [32, 32]\n')
+    args = build_parser().parse_args(["train", "--config", str(path), "--dqn.lr", "0.02", "--actors", "3"])
+    cfg = resolve_config(args)
+    assert (cfg.steps, cfg.env.id, cfg.dqn.lr, cfg.dqn.hidden, cfg.actors) == (123, "CartPole-v1", 0.02, (32, 32), 3)
+    assert cfg.dqn.gamma == RunConfig().dqn.gamma
+
+
+def test_unknown_keys_and_bad_choices_name_themselves_and_the_valid_ones():
+    with pytest.raises(ConfigError, match=r"unknown config key 'dqn.lrr'; valid keys here: \[.*'lr'"):
+        from_dict(RunConfig, {"dqn": {"lrr": 1}})
+    with pytest.raises(ConfigError, match=r"dqn.loss='l1' is not valid; choose one of \['huber', 'mse'\]"):
+        from_dict(RunConfig, {"dqn": {"loss": "l1"}})
+    with pytest.raises(ConfigError, match="steps: expected int"):
+        from_dict(RunConfig, {"steps": "many"})
+
+
+def test_cli_rejects_a_bad_algo_with_the_choices(capsys):
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["train", "--algo", "sarsa"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'sarsa'" in capsys.readouterr().err
+
+
+def test_help_explains_every_option(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--help"])
+    out = capsys.readouterr().out
+    for flag in ("--steps", "--actors", "--env", "--algo", "--seed", "--run", "--dqn.lr", "--dqn.double",
+                 "--dqn.target-update-interval", "--bus.connect", "--config"):
+        assert flag in out
+    assert "(default: " in out

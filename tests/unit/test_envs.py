@@ -1,0 +1,32 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from common.config import EnvConfig
+from common.envs import LANE_SWITCH_ID, env_spec, make_env, stay_action
+
+
+def test_lane_switch_is_a_registered_gymnasium_id_with_lateral_actions():
+    env = gym.make(LANE_SWITCH_ID)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (5, 5) and env.action_space.n == 3
+    assert env.unwrapped.config["lanes_count"] == 3
+    assert env.unwrapped.action_type.actions_indexes == {"LANE_LEFT": 0, "IDLE": 1, "LANE_RIGHT": 2}
+    speed = env.unwrapped.vehicle.speed
+    for _ in range(3):  # lateral control only: the car keeps its speed whatever the policy does
+        obs, *_ = env.step(0)
+    assert abs(env.unwrapped.vehicle.speed - speed) < 1.0
+    assert stay_action(env) == 1
+
+
+def test_k_closest_cars_and_occupancy_grid_options():
+    env = make_env(EnvConfig(vehicles=10), seed=0)
+    obs, _ = env.reset(seed=0)
+    assert env_spec(env) == ((10, 5), 3) and set(np.unique(obs[:, 0])) <= {0.0, 1.0}  # presence flags
+    grid = make_env(EnvConfig(observation="occupancy"), seed=0)
+    assert env_spec(grid)[0] == (3, 11, 11)
+
+
+def test_unknown_env_id_is_a_clear_error():
+    with pytest.raises(ValueError, match="'CartPol-v1' is not registered"):
+        make_env(EnvConfig(id="CartPol-v1"))

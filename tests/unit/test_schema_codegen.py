@@ -1,0 +1,18 @@
+"""The checked-in lanebus_pb2.py is exactly what protoc makes of lanebus.proto."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+import common
+
+grpc_tools = pytest.importorskip("grpc_tools.protoc")
+
+
+def test_generated_code_matches_the_proto(tmp_path):
+    src = Path(common.__file__).parent
+    shutil.copy(src / "lanebus.proto", tmp_path / "lanebus.proto")
+    assert grpc_tools.main(["protoc", f"-I{tmp_path}", f"--python_out={tmp_path}", str(tmp_path / "lanebus.proto")]) == 0
+    assert (tmp_path / "lanebus_pb2.py").read_text() == (src / "lanebus_pb2.py").read_text(), \
+        "common/lanebus_pb2.py is stale: run python -m grpc_tools.protoc -Icommon --python_out=common common/lanebus.proto"
