@@ -3,7 +3,8 @@
 An :class:`Actor` steps one env with a behaviour policy and cuts what happens
 into Rollout messages: contiguous pieces of one episode, at most ``unroll``
 transitions each (whole episodes with ``unroll=0``). Weights switch only at a
-piece boundary, so every piece was produced by exactly one policy version.
+piece's first step, so every piece was produced by exactly one policy version,
+and an actor that waited (for credit, say) acts with what arrived meanwhile.
 
     actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)
     while not stopping():
@@ -52,7 +53,6 @@ class Actor:
         self._start_piece()
 
     def _start_piece(self) -> None:
-        self._switch_weights()
         self._piece_offset = self._episode_len
         self._obs_buf = [np.asarray(self._obs, dtype=np.float32)]
         self._act_buf: list[int] = []
@@ -68,6 +68,8 @@ class Actor:
 
     def step(self) -> None:
         """One env step; publishes a piece when it is full or the episode ends."""
+        if not self._act_buf:  # a piece's first step: the newest weights act for all of it
+            self._switch_weights()
         action, logp = self.policy.select_action(self._obs_buf[-1])
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.env_steps += 1

@@ -1,8 +1,9 @@
 """The env factory: lane switching on a 3-lane highway, or any gymnasium id.
 
 ``lanebus/LaneSwitch-v0`` is highway-env's highway scenario with 3 lanes and
-lateral control only: the ego car keeps its speed and the policy picks
-left / stay / right. Importing this module registers it.
+lateral control only: a cruise control keeps the ego car's speed (see
+common/lane_switch.py) and the policy picks left / stay / right. Importing this
+module registers it.
 
     >>> env = make_env(EnvConfig(id="CartPole-v1"), seed=0)
     >>> env_spec(env)
@@ -16,44 +17,19 @@ import numpy as np
 
 from common.config import EnvConfig
 
-__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "crashed", "lane_switch_config"]
+__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "crashed"]
 
 LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 
 
-def lane_switch_config(observation: str = "kinematics", vehicles: int = 5) -> dict:
-    """highway-env config: 3 lanes, lateral meta-actions, K-car kinematics or an occupancy grid."""
-    if observation == "kinematics":
-        obs = {
-            "type": "Kinematics",
-            "vehicles_count": vehicles,  # fixed size: absent cars are zero rows with presence 0
-            "features": ["presence", "x", "y", "vx", "vy"],
-            "absolute": False,
-            "normalize": True,
-            "order": "sorted",
-        }
-    elif observation == "occupancy":
-        obs = {
-            "type": "OccupancyGrid",
-            "features": ["presence", "vx", "vy"],
-            "grid_size": [[-27.5, 27.5], [-27.5, 27.5]],
-            "grid_step": [5, 5],
-            "absolute": False,
-        }
-    else:
-        raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
-    return {
-        "lanes_count": 3,
-        "observation": obs,
-        "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True},
-    }
-
-
 def _make_lane_switch(observation: str = "kinematics", vehicles: int = 5, base: str = "highway-fast-v0",
                       render_mode=None):
-    import highway_env  # noqa: F401  (registers highway-v0 and highway-fast-v0)
+    from common.lane_switch import LaneSwitchEnv, LaneSwitchFastEnv, lane_switch_config
 
-    return gym.make(base, config=lane_switch_config(observation, vehicles), render_mode=render_mode)
+    cls = {"highway-fast-v0": LaneSwitchFastEnv, "highway-v0": LaneSwitchEnv}.get(base)
+    if cls is None:
+        raise ValueError(f"base={base!r} is not valid; choose one of ['highway-fast-v0', 'highway-v0']")
+    return cls(config=lane_switch_config(observation, vehicles), render_mode=render_mode)
 
 
 if LANE_SWITCH_ID not in gym.registry:

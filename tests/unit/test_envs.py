@@ -12,11 +12,24 @@ def test_lane_switch_is_a_registered_gymnasium_id_with_lateral_actions():
     assert obs.shape == (5, 5) and env.action_space.n == 3
     assert env.unwrapped.config["lanes_count"] == 3
     assert env.unwrapped.action_type.actions_indexes == {"LANE_LEFT": 0, "IDLE": 1, "LANE_RIGHT": 2}
-    speed = env.unwrapped.vehicle.speed
-    for _ in range(3):  # lateral control only: the car keeps its speed whatever the policy does
-        obs, *_ = env.step(0)
-    assert abs(env.unwrapped.vehicle.speed - speed) < 1.0
+    assert env.unwrapped.vehicle.target_speed == 30.0  # the cruise control's set speed
     assert stay_action(env) == 1
+
+
+def test_the_cruise_control_follows_traffic_instead_of_crashing():
+    env = make_env(EnvConfig(), seed=0)
+    stay = stay_action(env)
+    speeds, crashes = [], 0
+    for seed in range(2):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(stay)
+            speeds.append(info["speed"])
+            crashes += bool(info["crashed"])
+            done = terminated or truncated
+    assert crashes == 0
+    assert max(speeds) <= 30.5 and min(speeds) < 24.0  # slowed behind slower cars, never past the set speed
 
 
 def test_k_closest_cars_and_occupancy_grid_options():

@@ -1,0 +1,27 @@
+"""DQN learns CartPole-v1 through the whole distributed path (router, recorder, learner, actor)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import deploy
+
+CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
+
+
+@pytest.mark.slow
+def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint):
+    res = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIG), "--run", "cartpole",
+         "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
+        capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-4000:]
+    (run_dir,) = list(tmp_path.glob("cartpole-*"))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    trained = summary["eval"][0]
+    assert trained["episodes"] == 10
+    assert trained["mean_return"] >= 400, summary["eval"]
+    assert summary["learner"]["ingest/seq_gaps"] == 0

@@ -1,0 +1,53 @@
+"""`lanebus train` on lane switching with a tiny budget, as a user runs it, then `lanebus inspect`."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+LANEBUS = [sys.executable, "-m", "deploy.cli"]
+
+
+def test_lane_switch_train_smoke_run(tmp_path, endpoint):
+    res = subprocess.run(
+        LANEBUS + ["train", "--steps", "60", "--actors", "1", "--run", "smoke", "--out", str(tmp_path),
+                   "--dqn.learning-starts", "20", "--dqn.weights-every", "10", "--eval.episodes", "2",
+                   "--bus.listen", endpoint, "--bus.connect", endpoint],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "COLUMNS": "120"})
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
+    assert "evaluation over 2 fixed seeds" in res.stdout
+    assert "always-stay" in res.stdout and "dqn (greedy)" in res.stdout
+    (run_dir,) = list(tmp_path.glob("smoke-*"))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["learner"]["learner/env_steps"] >= 60 and summary["learner"]["learner/updates"] > 0
+    trained, stay = summary["eval"]
+    assert stay["policy"] == "always-stay" and 0.0 <= stay["crash_rate"] <= 1.0
+    assert (run_dir / "checkpoint.safetensors").is_file() and (run_dir / "config.json").is_file()
+
+    shown = subprocess.run(LANEBUS + ["inspect", str(run_dir / "archive.mcap")], capture_output=True, text=True)
+    assert shown.returncode == 0, shown.stderr
+    for channel in ("lanebus/smoke/rollout/0", "lanebus/smoke/weights", "lanebus/smoke/metrics/learner/0",
+                    "lanebus/smoke/control"):
+        assert channel in shown.stdout
+    assert "lanebus.Rollout" in shown.stdout and "metadata:  config" in shown.stdout
+
+
+def test_bad_options_name_themselves_and_the_choices(tmp_path):
+    res = subprocess.run(LANEBUS + ["train", "--dqn.loss", "l3"], capture_output=True, text=True)
+    assert res.returncode == 2 and "invalid choice: 'l3'" in res.stderr and "huber" in res.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[dqn]\nlearning_rate = 1\n")
+    res = subprocess.run(LANEBUS + ["train", "--config", str(bad)], capture_output=True, text=True)
+    assert res.returncode == 2 and "unknown config key 'dqn.learning_rate'" in res.stderr and "'lr'" in res.stderr
+    res = subprocess.run(LANEBUS + ["inspect", str(tmp_path / "missing.mcap")], capture_output=True, text=True)
+    assert res.returncode == 2 and "does not exist" in res.stderr
+
+
+def test_an_actor_with_no_router_says_where_it_looked(tmp_path, endpoint):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('env.id = "CartPole-v1"\n')
+    res = subprocess.run(LANEBUS + ["actor", "--config", str(cfg), "--id", "0", "--bus.connect", endpoint],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1
+    assert f"could not reach the lanebus router at {endpoint}" in res.stderr
