@@ -11,6 +11,7 @@ folder and into the MCAP archive's metadata, and every role process reads it.
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 
 from common.options import ConfigError, option
@@ -75,8 +76,8 @@ class EvalConfig:
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", "learning algorithm", choices=ALGOS)
-    steps: int = option(4000, "env-step budget of the whole run (all actors together)")
-    actors: int = option(0, "actor processes (0: one per free core, at least one)")
+    steps: int = option(8000, "env-step budget of the whole run (all actors together)")
+    actors: int = option(0, "actor processes (0: one per free core, by load average; at least one)")
     seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)")
     out: str = option("runs", "folder that holds run folders")
     env: EnvConfig = option(EnvConfig(), "environment")
@@ -91,9 +92,29 @@ class RunConfig:
             raise ConfigError(f"actors={self.actors} must be 0 (auto) or more")
 
 
+def _busy_cores(cores: int, window: float = 0.5) -> float:
+    """How many cores other processes keep busy right now (from /proc/stat; 0 where it is missing)."""
+    def sample():
+        with open("/proc/stat") as f:
+            fields = [float(x) for x in f.readline().split()[1:]]
+        return sum(fields), fields[3] + fields[4]  # total, idle + iowait
+
+    try:
+        total0, idle0 = sample()
+        time.sleep(window)
+        total1, idle1 = sample()
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    return cores * (1.0 - (idle1 - idle0) / max(total1 - total0, 1e-9))
+
+
 def auto_actor_count(requested: int = 0) -> int:
-    """Actors for ``requested`` (0: the free cores less one for the learner, at least one)."""
+    """Actors for ``requested``; 0 means one per free core (not kept busy by others), at least one.
+
+    The learner gets no core of its own: for DQN on lane switching it needs about a tenth
+    of one, and on 2 cores two actors gave 2.5x the env steps/s of one (see README).
+    """
     if requested > 0:
         return requested
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, cores - 1)
+    return max(1, cores - round(_busy_cores(cores)))

@@ -59,14 +59,20 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"],
                            help="MCAP chunk compression (default: zstd)")
         elif name == "eval":
-            p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner")
+            p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner; its header holds "
+                                              "the run's config, which --config and flags override")
+            p.add_argument("--json", action="store_true", help="print the results as JSON")
     return parser
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """Defaults < the --config file < flags."""
+    """Defaults < the --config file (for eval: else the checkpoint's own config) < flags."""
     data: dict = {}
-    if args.config:
+    if not args.config and getattr(args, "checkpoint", None):
+        from common.weights import load_checkpoint
+
+        data = load_checkpoint(args.checkpoint)[1].get("config", {})
+    elif args.config:
         path = Path(args.config)
         data = json.loads(path.read_text()) if path.suffix == ".json" else load_toml(path)
     return from_dict(RunConfig, merge(data, overrides_from_args(args)))
@@ -112,10 +118,13 @@ def main(argv: list[str] | None = None) -> int:
             run_recorder(cfg, args.archive, compression=args.compression)
         elif args.role == "eval":
             from actors.evaluate import evaluate_run
-            from deploy.launcher import format_summary
+            from deploy.launcher import format_eval
 
-            results = evaluate_run(cfg, args.checkpoint)
-            print(json.dumps([r.as_dict() for r in results], indent=2))
+            from tqdm import tqdm
+
+            with tqdm(total=2 * cfg.eval.episodes, unit="ep", desc="eval") as bar:
+                results = [r.as_dict() for r in evaluate_run(cfg, args.checkpoint, progress=bar.update)]
+            print(json.dumps(results, indent=2) if args.json else format_eval(results))
     except KeyboardInterrupt:
         return 130
     except Exception as exc:

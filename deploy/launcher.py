@@ -30,7 +30,7 @@ from common.options import dumps_json
 from deploy.recorder import ARCHIVE_NAME
 from learner.main import CHECKPOINT_NAME, SUMMARY_NAME
 
-__all__ = ["train", "RunFailed", "make_run_dir"]
+__all__ = ["train", "RunFailed", "make_run_dir", "format_eval", "format_summary"]
 
 
 class RunFailed(RuntimeError):
@@ -194,12 +194,16 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
     return summary
 
 
-def format_summary(summary: dict) -> str:
-    rows = [f"{'policy':<16} {'mean return':>12} {'± std':>8} {'crash rate':>11} {'mean length':>12}"]
-    for r in summary["eval"]:
+def format_eval(results: list[dict]) -> str:
+    rows = [f"evaluation over {results[0]['episodes']} fixed seeds:",
+            f"{'policy':<16} {'mean return':>12} {'± std':>8} {'crash rate':>11} {'mean length':>12}"]
+    for r in results:
         rows.append(f"{r['policy']:<16} {r['mean_return']:>12.2f} {r['std_return']:>8.2f} "
                     f"{r['crash_rate']:>11.2f} {r['mean_length']:>12.1f}")
-    n = summary["eval"][0]["episodes"]
-    return "\n".join([f"evaluation over {n} fixed seeds:", *rows,
+    return "\n".join(rows)
+
+
+def format_summary(summary: dict) -> str:
+    return "\n".join([format_eval(summary["eval"]),
                       f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
                       f"archive: {summary['archive']}  (lanebus inspect {summary['archive']})"])

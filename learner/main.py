@@ -77,9 +77,10 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
 
         def metrics(final: bool = False) -> dict[str, float]:
             elapsed = max(time.monotonic() - start, 1e-9)
-            pieces = max(ingest.stats()["ingest/rollouts"], 1.0)
+            ingested = ingest.stats()
+            pieces = max(ingested["ingest/rollouts"], 1.0)
             values = {
-                **trainer.metrics(), **ingest.stats(),
+                **trainer.metrics(), **ingested,
                 "learner/env_steps": counts["env_steps"], "learner/episodes": counts["episodes"],
                 "learner/steps_per_s": counts["env_steps"] / elapsed, "learner/updates": trainer.updates,
                 "learner/updates_per_s": trainer.updates / elapsed, "policy/version": trainer.version,
@@ -97,7 +98,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
 
         publish_weights()
         publish_credit()
-        finished, last_metrics, last_credit = False, 0.0, 0
+        finished, last_metrics, last_credit, last_credit_time = False, 0.0, 0, 0.0
         while not stop.is_set():
             for msg, arrays in ingest.drain(timeout=0.005):
                 counts["env_steps"] += len(arrays["actions"])
@@ -114,8 +115,8 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
                 trainer.train(max_updates=64)
                 if trainer.version != version:
                     publish_weights()
-                if trainer.insert_limit() != last_credit:
-                    last_credit = trainer.insert_limit()
+                if trainer.insert_limit() != last_credit and time.monotonic() - last_credit_time > 0.02:
+                    last_credit, last_credit_time = trainer.insert_limit(), time.monotonic()
                     publish_credit()
                 if counts["env_steps"] >= cfg.steps:
                     finished = True

@@ -32,6 +32,13 @@ def test_lane_switch_train_smoke_run(tmp_path, endpoint):
         assert channel in shown.stdout
     assert "lanebus.Rollout" in shown.stdout and "metadata:  config" in shown.stdout
 
+    # eval reads the run's config from the checkpoint's header
+    evaluated = subprocess.run(LANEBUS + ["eval", str(run_dir / "checkpoint.safetensors"), "--eval.episodes", "1",
+                                          "--json"], capture_output=True, text=True, timeout=120)
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    results = json.loads(evaluated.stdout)
+    assert [r["policy"] for r in results] == ["dqn (greedy)", "always-stay"] and results[0]["mean_length"] > 0
+
 
 def test_bad_options_name_themselves_and_the_choices(tmp_path):
     res = subprocess.run(LANEBUS + ["train", "--dqn.loss", "l3"], capture_output=True, text=True)

@@ -1,31 +1,68 @@
 """Two actor processes, a learner and a recorder on a real Zenoh router: nothing is lost.
 
 Checks, from the archive and the learner's own counts: weights reach every actor,
-every rollout sequence number reaches the learner with no gap, and the archive
-holds every rollout and weights message that was published.
+every rollout sequence number reaches the learner with no gap, the archive holds
+every rollout and weights message that was published, and malformed rollouts
+from a misbehaving publisher are counted and dropped without harm.
 """
 
+import threading
+import time
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from common import keys, wire
+from common.bus import Bus, BusError
 from common.archive import read_messages, read_metadata
 from common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
 from deploy.launcher import train
+
+
+def _inject_bad_rollouts(bus_cfg, done: threading.Event):
+    """A misbehaving publisher joins the running job: garbage bytes, then a rollout that does not add up."""
+    learner_up = threading.Event()
+    deadline = time.monotonic() + 60
+    while True:  # the run's router is not up until train() has started
+        try:
+            bus = Bus(bus_cfg, "dist", "intruder", 0, token=False)
+            break
+        except BusError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    with bus:
+        bus.watch_alive(keys.all_alive("dist"), lambda k, alive: alive and k.endswith("learner/0") and learner_up.set())
+        if learner_up.wait(60):
+            bus.publisher(keys.rollout("dist", 7)).put(b"\x08\xff\xff garbage")
+            bad = wire.Rollout(actor_id=8, observations=wire.from_numpy(np.zeros((5, 4), np.float32)),
+                               actions=wire.from_numpy(np.zeros(1, np.int64)),
+                               rewards=wire.from_numpy(np.zeros(1, np.float32)),
+                               log_probs=wire.from_numpy(np.zeros(1, np.float32)))
+            bus.publisher(keys.rollout("dist", 8)).put(wire.encode(bad))
+        done.set()
 
 
 def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     cfg = RunConfig(run="dist", steps=3000, actors=2, out=str(tmp_path), env=EnvConfig(id="CartPole-v1"),
                     dqn=DQNConfig(hidden=(32, 32), learning_starts=200, weights_every=25, unroll=8),
                     bus=BusConfig(connect=endpoint, listen=endpoint), eval=EvalConfig(episodes=2))
+    injected = threading.Event()
+    intruder = threading.Thread(target=_inject_bad_rollouts, args=(cfg.bus, injected), daemon=True)
+    intruder.start()
     summary = train(cfg, quiet=True)
+    intruder.join(10)
+    assert injected.is_set()
     archive = Path(summary["archive"])
     learner = summary["learner"]
 
     seqs, versions_used = defaultdict(list), defaultdict(set)
-    actor_final, weights_in_archive, controls = {}, 0, []
+    actor_final, weights_in_archive, controls, bad_archived = {}, 0, [], 0
     for m in read_messages(archive):
-        if m.type_name == "Rollout":
+        if m.topic in (keys.rollout("dist", 7), keys.rollout("dist", 8)):
+            bad_archived += 1  # archived as they came, even though no learner could use them
+        elif m.type_name == "Rollout":
             r = wire.decode("Rollout", m.data)
             assert m.topic == keys.rollout("dist", r.actor_id)
             seqs[r.actor_id].append(r.seq)
@@ -48,7 +85,9 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
         assert actor_final[a]["actor/weights_received"] >= 2  # the queryable's answer + broadcasts
         assert actor_final[a]["policy/version"] > 0 and max(versions_used[a]) > 0
     assert learner["ingest/seq_gaps"] == 0 and learner["ingest/out_of_order"] == 0
-    assert learner["bus/dropped"] == 0
+    # the bad messages were counted and dropped; the learner lived on
+    assert learner["bus/dropped"] == 2 and bad_archived == 2
+    assert learner["bus/dropped/undecodable"] == 1 and learner["bus/dropped/bad_rollout"] == 1
     assert weights_in_archive == learner["learner/weights_published"] >= 2
     assert learner["learner/env_steps"] >= cfg.steps and learner["learner/updates"] > 0
     assert controls == [wire.Control.FINISHED, wire.Control.STOP]
