@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.exploration import Constant
 from actors.policies import ConstantPolicy, RandomPolicy, behaviour_policy
 from common.config import RunConfig
 from common.envs import crashed, env_spec, make_env, stay_action
@@ -58,7 +57,7 @@ def evaluate(env, policy, episodes: int, seed: int, name: str = "policy", progre
 def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
     state, _meta = load_checkpoint(path)
     obs_shape, n_actions = env_spec(env)
-    policy = behaviour_policy(cfg, obs_shape, n_actions, Constant(0.0), seed=cfg.eval.seed)
+    policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.eval.seed, greedy=True)
     policy.net.load_state_dict(state)
     return policy
 

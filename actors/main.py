@@ -15,10 +15,10 @@ import time
 
 from actors.actor import Actor, EpisodeStats
 from actors.exploration import epsilon_schedule
-from actors.policies import behaviour_policy
+from actors.policies import behaviour_policy, unroll_for
 from common import keys, wire
 from common.bus import Bus
-from common.config import RunConfig, auto_actor_count
+from common.config import SEARCH_ALGOS, RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
 from common.networks import set_single_thread
 
@@ -70,6 +70,10 @@ class CreditGate:
 
 def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:
     """Act until told to stop; returns the final counters (also published as metrics)."""
+    if cfg.algo in SEARCH_ALGOS:  # gradient-free search: seeds in, returns out, no rollouts
+        from actors.search import run_search_actor
+
+        return run_search_actor(cfg, actor_id, weights_timeout)
     set_single_thread()
     n_actors = auto_actor_count(cfg.actors)
     seed = cfg.seed + 1000 * (actor_id + 1)
@@ -117,7 +121,8 @@ def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> d
             elapsed = max(time.monotonic() - start, 1e-9)
             values = {**counters, **extra, "actor/env_steps": actor.env_steps,
                       "actor/steps_per_s": actor.env_steps / elapsed, "policy/version": policy.version,
-                      "actor/epsilon": float(policy.epsilon(policy.steps)), "actor/credit_wait_s": gate.waited_s,
+                      **({"actor/epsilon": float(policy.epsilon(policy.steps))} if hasattr(policy, "epsilon") else {}),
+                      "actor/credit_wait_s": gate.waited_s,
                       "actor/weights_received": weights.received, "bus/dropped": bus.drops.total}
             metrics_pub.put(wire.encode(wire.Metrics(role="actor", id=actor_id, wall_time=time.time(),
                                                      values=values)))
@@ -131,7 +136,7 @@ def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> d
             metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
                      "charts/crashed": float(ep.crashed)})
 
-        actor = Actor(env, policy, send, weights, actor_id=actor_id, unroll=cfg.dqn.unroll, on_episode=on_episode)
+        actor = Actor(env, policy, send, weights, actor_id=actor_id, unroll=unroll_for(cfg), on_episode=on_episode)
         while not stop.is_set():
             gate.wait(stop)
             if stop.is_set():

@@ -13,10 +13,11 @@ import numpy as np
 import torch
 
 from actors.exploration import Constant
-from common.networks import q_network
+from common.networks import hidden_sizes, policy_network, q_network
 from common.weights import load_into
 
-__all__ = ["EpsilonGreedyPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy"]
+__all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy",
+           "unroll_for"]
 
 
 class EpsilonGreedyPolicy:
@@ -46,6 +47,29 @@ class EpsilonGreedyPolicy:
         return action, math.log(p)
 
 
+class SoftmaxPolicy:
+    """Samples a ~ pi(.|x; theta) = softmax(logits); ``greedy`` takes the argmax (evaluation, ES)."""
+
+    def __init__(self, net: torch.nn.Module, seed: int = 0, greedy: bool = False):
+        self.net, self.greedy_mode = net, greedy
+        self.generator = torch.Generator().manual_seed(seed)
+        self.version = -1
+
+    def load(self, weights) -> None:
+        load_into(self.net, weights)
+        self.version = int(weights.version)
+
+    @torch.no_grad()
+    def select_action(self, obs: np.ndarray) -> tuple[int, float]:
+        logits = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
+        logp = torch.log_softmax(logits, dim=0)
+        if self.greedy_mode:
+            action = int(logits.argmax().item())
+        else:
+            action = int(torch.multinomial(logp.exp(), 1, generator=self.generator).item())
+        return action, float(logp[action].item())
+
+
 class ConstantPolicy:
     """Always the same action (the always-stay baseline of lane switching)."""
 
@@ -70,8 +94,20 @@ class RandomPolicy:
         return int(self.rng.integers(self.n_actions)), -math.log(self.n_actions)
 
 
-def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed: int = 0):
-    """The acting policy of ``cfg.algo`` (weights arrive later through ``load``)."""
+def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed: int = 0, greedy: bool = False):
+    """The acting policy of ``cfg.algo`` (weights arrive later through ``load``).
+
+    ``greedy``: the evaluation form (DQN: epsilon 0; softmax policies: argmax).
+    """
+    hidden = hidden_sizes(cfg)
     if cfg.algo == "dqn":
-        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, cfg.dqn.hidden), n_actions, epsilon, seed)
-    raise ValueError(f"algo={cfg.algo!r} has no behaviour policy; choose one of ['dqn']")
+        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, hidden), n_actions,
+                                   Constant(0.0) if greedy else epsilon, seed)
+    # gradient-free search evaluates deterministic policies, as Salimans et al. do
+    return SoftmaxPolicy(policy_network(obs_shape, n_actions, hidden), seed,
+                         greedy=greedy or cfg.algo in ("hillclimb", "es"))
+
+
+def unroll_for(cfg) -> int:
+    """Transitions per rollout message: short pieces for DQN, the on-policy setting otherwise."""
+    return cfg.dqn.unroll if cfg.algo == "dqn" else cfg.onpolicy.unroll

@@ -16,10 +16,12 @@ from dataclasses import dataclass
 
 from common.options import ConfigError, option
 
-__all__ = ["ALGOS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "BusConfig", "EvalConfig",
+__all__ = ["ALGOS", "SEARCH_ALGOS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
+           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig",
            "RunConfig", "auto_actor_count", "ConfigError"]
 
-ALGOS = ("dqn",)
+ALGOS = ("dqn", "reinforce", "ppo", "hillclimb", "es")
+SEARCH_ALGOS = ("hillclimb", "es")  # gradient-free: generations of seeds, not rollouts
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
 
@@ -60,6 +62,59 @@ class DQNConfig:
 
 
 @dataclass(frozen=True)
+class OnPolicyConfig:
+    """What REINFORCE and PPO share: data freshness and the acting side."""
+
+    max_lag: int = option(1, "oldest data used, in policy versions behind the learner")
+    stale: str = option("drop", "data older than max_lag: drop it (and count it), or keep it and correct it "
+                        "with truncated importance ratios (V-trace style)", choices=("drop", "correct"))
+    rho_clip: float = option(1.0, "'correct': importance ratios pi/mu are truncated at this value")
+    unroll: int = option(0, "transitions per rollout message (0: whole episodes)")
+
+
+@dataclass(frozen=True)
+class ReinforceConfig:
+    hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP")
+    lr: float = option(1e-3, "Adam learning rate of the policy")
+    value_lr: float = option(1e-3, "Adam learning rate of the value baseline")
+    gamma: float = option(0.99, "discount factor of the return-to-go")
+    baseline: str = option("value", "what is subtracted from the return-to-go",
+                           choices=("value", "mean", "none"))
+    entropy_coef: float = option(0.0, "entropy bonus weight")
+    episodes_per_update: int = option(8, "N trajectories per policy update (each update bumps the version)")
+    value_epochs: int = option(4, "value-network passes over each batch")
+    max_grad_norm: float = option(1.0, "clip the gradient's global norm to this (0: no clipping)")
+    normalize_advantages: bool = option(True, "scale advantages to unit variance per batch")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy and value MLPs")
+    lr: float = option(3e-4, "Adam learning rate (policy and value)")
+    gamma: float = option(0.99, "discount factor")
+    gae_lambda: float = option(0.95, "GAE lambda")
+    clip: float = option(0.2, "clipped surrogate: ratio kept in [1-clip, 1+clip]")
+    epochs: int = option(10, "passes over each batch")
+    minibatch_size: int = option(64, "transitions per SGD mini-batch")
+    steps_per_update: int = option(2048, "transitions per batch (whole pieces; each update bumps the version)")
+    value_coef: float = option(0.5, "value loss weight")
+    entropy_coef: float = option(0.0, "entropy bonus weight")
+    max_grad_norm: float = option(0.5, "clip the gradient's global norm to this (0: no clipping)")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Gradient-free policy search: hill-climbing and evolution strategies."""
+
+    hidden: tuple[int, ...] = option((16,), "hidden layer sizes of the policy MLP")
+    sigma: float = option(0.1, "perturbation scale: candidates are theta +- sigma * eps")
+    lr: float = option(0.05, "ES step size alpha: theta += alpha/(n*sigma) * sum_k w_k eps_k")
+    population: int = option(16, "perturbations per generation (ES: each evaluated at +eps and -eps)")
+    episodes_per_candidate: int = option(1, "episodes averaged into each candidate's score")
+    weight_decay: float = option(0.0, "ES: theta shrinks by lr*weight_decay*theta per generation")
+
+
+@dataclass(frozen=True)
 class BusConfig:
     connect: str = option(DEFAULT_ENDPOINT, "Zenoh endpoint of the run's router that roles connect to")
     listen: str = option(DEFAULT_ENDPOINT, "`train` only: endpoint its embedded router listens on")
@@ -82,6 +137,10 @@ class RunConfig:
     out: str = option("runs", "folder that holds run folders")
     env: EnvConfig = option(EnvConfig(), "environment")
     dqn: DQNConfig = option(DQNConfig(), "DQN hyperparameters")
+    reinforce: ReinforceConfig = option(ReinforceConfig(), "REINFORCE hyperparameters")
+    ppo: PPOConfig = option(PPOConfig(), "PPO hyperparameters")
+    onpolicy: OnPolicyConfig = option(OnPolicyConfig(), "REINFORCE and PPO: staleness and unrolls")
+    search: SearchConfig = option(SearchConfig(), "hill-climbing and ES hyperparameters")
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")
     eval: EvalConfig = option(EvalConfig(), "final evaluation")
 

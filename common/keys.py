@@ -15,7 +15,7 @@ import re
 
 __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
-    "all_metrics", "credit", "control", "alive", "all_alive", "message_type", "alive_role",
+    "all_metrics", "credit", "control", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name",
 ]
 
@@ -29,6 +29,8 @@ _TYPE_OF_SEGMENT = {
     "metrics": "Metrics",
     "credit": "Credit",
     "control": "Control",
+    "generation": "Generation",
+    "fitness": "Fitness",
 }
 
 
@@ -77,6 +79,19 @@ def credit(run: str) -> str:
 
 def control(run: str) -> str:
     return f"{run_prefix(run)}/control"
+
+
+def generation(run: str) -> str:
+    """Gradient-free search: the learner's generation announcements (seeds and scalars)."""
+    return f"{run_prefix(run)}/generation"
+
+
+def fitness(run: str, actor_id: int) -> str:
+    return f"{run_prefix(run)}/fitness/{int(actor_id)}"
+
+
+def all_fitness(run: str) -> str:
+    return f"{run_prefix(run)}/fitness/*"
 
 
 def alive(run: str, role: str, ident: int) -> str:

@@ -12,7 +12,7 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["mlp", "q_network", "set_single_thread"]
+__all__ = ["mlp", "q_network", "policy_network", "value_network", "hidden_sizes", "set_single_thread"]
 
 
 def set_single_thread() -> None:
@@ -38,3 +38,22 @@ def mlp(obs_shape: tuple[int, ...], out_dim: int, hidden: tuple[int, ...] = (256
 def q_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...]) -> nn.Sequential:
     """Q(x, .; theta): one output per action."""
     return mlp(obs_shape, n_actions, hidden)
+
+
+def policy_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...]) -> nn.Sequential:
+    """Logits of pi(.|x; theta); the actors' network for REINFORCE, PPO, hill-climbing and ES."""
+    return mlp(obs_shape, n_actions, hidden)
+
+
+def value_network(obs_shape: tuple[int, ...], hidden: tuple[int, ...]) -> nn.Sequential:
+    """V(x; phi), the learner's baseline; it never crosses the bus."""
+    return mlp(obs_shape, 1, hidden)
+
+
+def hidden_sizes(cfg) -> tuple[int, ...]:
+    """The hidden sizes of the acting network for ``cfg.algo`` (one place decides)."""
+    section = {"dqn": cfg.dqn, "reinforce": cfg.reinforce, "ppo": cfg.ppo, "hillclimb": cfg.search,
+               "es": cfg.search}.get(cfg.algo)
+    if section is None:
+        raise ValueError(f"algo={cfg.algo!r} is not valid; choose one of ['dqn', 'reinforce', 'ppo', 'hillclimb', 'es']")
+    return section.hidden

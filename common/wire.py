@@ -15,15 +15,16 @@ from __future__ import annotations
 import numpy as np
 from google.protobuf.message import DecodeError
 
-from common.lanebus_pb2 import Array, Control, Credit, Metrics, Rollout, Tensor, Weights
+from common.lanebus_pb2 import Array, Control, Credit, Fitness, Generation, Metrics, Rollout, Tensor, Weights
 
 __all__ = [
-    "Array", "Control", "Credit", "Metrics", "Rollout", "Tensor", "Weights",
+    "Array", "Control", "Credit", "Fitness", "Generation", "Metrics", "Rollout", "Tensor", "Weights",
     "MESSAGE_TYPES", "WireError", "from_numpy", "to_numpy", "encode", "decode",
     "check_rollout", "rollout_arrays",
 ]
 
-MESSAGE_TYPES = {cls.DESCRIPTOR.name: cls for cls in (Rollout, Weights, Metrics, Credit, Control)}
+MESSAGE_TYPES = {cls.DESCRIPTOR.name: cls for cls in (Rollout, Weights, Metrics, Credit, Control, Generation,
+                                                       Fitness)}
 
 # dtypes allowed on the wire; anything else is a malformed message.
 _DTYPES = {"float32", "float64", "float16", "int8", "int16", "int32", "int64", "uint8",

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from common import keys, wire
 from common.bus import Bus
-from common.config import RunConfig
+from common.config import SEARCH_ALGOS, RunConfig
 from common.envs import env_spec, make_env
 from common.networks import set_single_thread
 from common.options import to_dict
@@ -36,6 +36,10 @@ SUMMARY_NAME = "learner_summary.json"
 
 
 def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5) -> dict:
+    if cfg.algo in SEARCH_ALGOS:  # gradient-free search has its own loop: generations, not rollouts
+        from learner.search import run_search_learner
+
+        return run_search_learner(cfg, run_dir, metrics_period)
     set_single_thread()
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -10,6 +10,8 @@ def test_keys_live_under_the_run_and_name_their_type():
     assert keys.message_type(keys.metrics("r1", "learner", 0)) == "Metrics"
     assert keys.message_type(keys.credit("r1")) == "Credit"
     assert keys.message_type(keys.control("r1")) == "Control"
+    assert keys.message_type(keys.generation("r1")) == "Generation"
+    assert keys.message_type(keys.fitness("r1", 2)) == "Fitness"
     assert keys.alive_role(keys.alive("r1", "actor", 4)) == ("actor", 4)
 
 

@@ -38,6 +38,11 @@ def test_every_message_type_round_trips():
         "Metrics": wire.Metrics(role="actor", id=1, wall_time=3.0, values={"charts/episodic_return": 12.5}),
         "Credit": wire.Credit(insert_limit=1200, inserted=1000, wall_time=4.0),
         "Control": wire.Control(command=wire.Control.FINISHED, reason="budget", wall_time=5.0),
+        "Generation": wire.Generation(generation=4, base_seed=123, population=8, sigma=0.05, antithetic=True,
+                                      actors=2, episodes_per_candidate=1, prev_base_seed=99,
+                                      prev_coefficients=[0.5, -0.25], wall_time=6.0),
+        "Fitness": wire.Fitness(actor_id=1, generation=4, perturbation=3, sign=-1, episode_return=21.5,
+                                env_steps=30, seq=9, wall_time=7.0, crashed=True),
     }
     assert set(msgs) == set(wire.MESSAGE_TYPES)
     for name, msg in msgs.items():
