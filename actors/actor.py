@@ -66,6 +66,11 @@ class Actor:
         if msg is not None and int(msg.version) != self.policy.version:
             self.policy.load(msg)
 
+    @property
+    def at_piece_start(self) -> bool:
+        """No step taken yet in the current piece (where an actor may wait for credit)."""
+        return not self._act_buf
+
     def step(self) -> None:
         """One env step; publishes a piece when it is full or the episode ends."""
         if not self._act_buf:  # a piece's first step: the newest weights act for all of it

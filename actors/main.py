@@ -138,9 +138,10 @@ def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> d
 
         actor = Actor(env, policy, send, weights, actor_id=actor_id, unroll=unroll_for(cfg), on_episode=on_episode)
         while not stop.is_set():
-            gate.wait(stop)
-            if stop.is_set():
-                break
+            if actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
+                gate.wait(stop)
+                if stop.is_set():
+                    break
             actor.step()
         metrics({"actor/final": 1.0})
         env.close()

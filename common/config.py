@@ -41,6 +41,8 @@ class EnvConfig:
 class DQNConfig:
     hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the Q-network MLP")
     lr: float = option(5e-4, "Adam learning rate")
+    lr_end_fraction: float = option(1.0, "the learning rate decays linearly to lr*this at the end of the budget "
+                                         "(1: constant)")
     gamma: float = option(0.8, "discount factor")
     batch_size: int = option(32, "mini-batch size of each SGD update")
     buffer_size: int = option(15000, "replay buffer capacity, in transitions")
@@ -112,6 +114,14 @@ class SearchConfig:
     population: int = option(16, "perturbations per generation (ES: each evaluated at +eps and -eps)")
     episodes_per_candidate: int = option(1, "episodes averaged into each candidate's score")
     weight_decay: float = option(0.0, "ES: theta shrinks by lr*weight_decay*theta per generation")
+    antithetic: bool = option(True, "evaluate every perturbation at +eps and -eps (mirrored sampling)")
+    generation_timeout: float = option(120.0, "seconds the learner waits for a generation's missing scores "
+                                              "before it moves on without them (and logs who was missing)")
+
+    def __post_init__(self):
+        if self.population < 1 or self.episodes_per_candidate < 1 or not self.sigma > 0:
+            raise ConfigError(f"search: population={self.population} and episodes_per_candidate="
+                              f"{self.episodes_per_candidate} must be at least 1, sigma={self.sigma} above 0")
 
 
 @dataclass(frozen=True)

@@ -33,5 +33,14 @@ def make_trainer(cfg: RunConfig, obs_shape: tuple[int, ...], n_actions: int) -> 
     if cfg.algo == "dqn":
         from learner.dqn import DQNTrainer
 
-        return DQNTrainer(obs_shape, n_actions, cfg.dqn, seed=cfg.seed)
-    raise ValueError(f"algo={cfg.algo!r} is not valid; choose one of {list(ALGOS)}")
+        return DQNTrainer(obs_shape, n_actions, cfg.dqn, seed=cfg.seed, total_steps=cfg.steps)
+    if cfg.algo == "reinforce":
+        from learner.reinforce import ReinforceTrainer
+
+        return ReinforceTrainer(obs_shape, n_actions, cfg.reinforce, cfg.onpolicy, seed=cfg.seed)
+    if cfg.algo == "ppo":
+        from learner.ppo import PPOTrainer
+
+        return PPOTrainer(obs_shape, n_actions, cfg.ppo, cfg.onpolicy, seed=cfg.seed)
+    raise ValueError(f"algo={cfg.algo!r} has no rollout trainer; choose one of ['dqn', 'reinforce', 'ppo'] "
+                     f"(hill-climbing and ES run learner.search)")

@@ -49,9 +49,11 @@ def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: 
 class DQNLearner:
     """Online and target Q-networks, Adam, and one SGD step per :meth:`update`."""
 
-    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0):
+    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
+                 total_updates: int = 0):
         torch.manual_seed(seed)
         self.cfg = cfg
+        self.total_updates = total_updates
         self.q = q_network(obs_shape, n_actions, cfg.hidden)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
@@ -69,6 +71,10 @@ class DQNLearner:
             target = td_target(rewards, next_q_target, terminated, self.cfg.gamma, next_q_online)
         q = self.q(obs)
         loss = td_loss(q, actions, target, self.cfg.loss)
+        if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
+            frac = min(1.0, self.updates / self.total_updates)
+            for group in self.opt.param_groups:
+                group["lr"] = self.cfg.lr * (1.0 - frac * (1.0 - self.cfg.lr_end_fraction))
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = (torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
@@ -113,9 +119,10 @@ class DQNTrainer:
 
     algo = "dqn"
 
-    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0):
+    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
+                 total_steps: int = 0):
         self.cfg = cfg
-        self.learner = DQNLearner(obs_shape, n_actions, cfg, seed)
+        self.learner = DQNLearner(obs_shape, n_actions, cfg, seed, total_updates=updates_due(total_steps, cfg))
         self.replay = ReplayBuffer(cfg.buffer_size, obs_shape)
         self.rng = np.random.default_rng(seed)
         self.version = 0

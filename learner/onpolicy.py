@@ -1,0 +1,121 @@
+"""What REINFORCE and PPO share: freshness of data, and pieces joined into episodes.
+
+Every piece carries the policy version that produced it. Its lag is the
+learner's version minus that. Pieces with lag > ``max_lag`` are *stale*:
+``stale="drop"`` drops them (and counts them); ``stale="correct"`` keeps them
+and marks their steps, so the loss weights them by truncated importance
+ratios rho_t = min(rho_clip, pi/mu) (V-trace style). Stale data is never used
+as if it were fresh.
+
+    fresh = Freshness(cfg.onpolicy)
+    piece = fresh.admit(msg, arrays, learner_version)   # None when dropped
+    episode = assembler.add(piece) if piece else assembler.drop(actor, episode_id, episode_end)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.config import OnPolicyConfig
+
+__all__ = ["Piece", "Freshness", "EpisodeAssembler", "concat"]
+
+
+@dataclass
+class Piece:
+    """A contiguous run of steps: T+1 observations, T actions, rewards, behaviour log-probs."""
+
+    actor_id: int
+    episode_id: int
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    behaviour_logp: np.ndarray
+    stale: np.ndarray          # per step: came from a stale piece (only kept when stale="correct")
+    terminated: bool
+    truncated: bool
+    episode_end: bool
+    version: int
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+class Freshness:
+    """Admits fresh pieces, drops or marks stale ones, and counts both."""
+
+    def __init__(self, cfg: OnPolicyConfig):
+        self.cfg = cfg
+        self.used_steps = 0
+        self.dropped_steps = 0
+        self.corrected_steps = 0
+        self.dropped_pieces = 0
+
+    def admit(self, msg, arrays, learner_version: int) -> Piece | None:
+        lag = learner_version - int(msg.policy_version)
+        stale = lag > self.cfg.max_lag
+        t = len(arrays["actions"])
+        if stale and self.cfg.stale == "drop":
+            self.dropped_steps += t
+            self.dropped_pieces += 1
+            return None
+        if stale:
+            self.corrected_steps += t
+        self.used_steps += t
+        done = bool(msg.terminated or msg.truncated)
+        own = {k: np.array(v) for k, v in arrays.items()}  # writable copies, not views of the message
+        return Piece(int(msg.actor_id), int(msg.episode_id), own["observations"].astype(np.float32, copy=False),
+                     own["actions"].astype(np.int64, copy=False), own["rewards"].astype(np.float32, copy=False),
+                     own["log_probs"].astype(np.float32, copy=False), np.full(t, stale), bool(msg.terminated),
+                     bool(msg.truncated), done, int(msg.policy_version))
+
+    def metrics(self) -> dict[str, float]:
+        seen = self.used_steps + self.dropped_steps
+        return {"onpolicy/dropped_steps": float(self.dropped_steps),
+                "onpolicy/corrected_steps": float(self.corrected_steps),
+                "onpolicy/dropped_fraction": self.dropped_steps / seen if seen else 0.0}
+
+
+def concat(pieces: list[Piece]) -> Piece:
+    """One piece from consecutive pieces of one episode."""
+    first, last = pieces[0], pieces[-1]
+    return Piece(first.actor_id, first.episode_id,
+                 np.concatenate([p.obs[:-1] for p in pieces] + [last.obs[-1:]]),
+                 np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
+                 np.concatenate([p.behaviour_logp for p in pieces]), np.concatenate([p.stale for p in pieces]),
+                 last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces))
+
+
+class EpisodeAssembler:
+    """Joins each actor's pieces into whole episodes; an episode missing a piece is discarded."""
+
+    def __init__(self):
+        self._open: dict[tuple[int, int], list[Piece]] = {}
+        self._broken: set[tuple[int, int]] = set()
+        self.discarded = 0
+
+    def drop(self, actor_id: int, episode_id: int, episode_end: bool) -> None:
+        """A piece of this episode was dropped: the rest of the episode cannot be used either."""
+        key = (actor_id, episode_id)
+        if self._open.pop(key, None) is not None or key not in self._broken:
+            self.discarded += 1
+        if episode_end:
+            self._broken.discard(key)
+        else:
+            self._broken.add(key)
+
+    def add(self, piece: Piece) -> Piece | None:
+        """The whole episode once its last piece arrives, else None."""
+        key = (piece.actor_id, piece.episode_id)
+        if key in self._broken:
+            if piece.episode_end:
+                self._broken.discard(key)
+            return None
+        parts = self._open.setdefault(key, [])
+        parts.append(piece)
+        if not piece.episode_end:
+            return None
+        del self._open[key]
+        return parts[0] if len(parts) == 1 else concat(parts)

@@ -1,0 +1,123 @@
+"""PPO (Schulman et al. 2017): clipped surrogate, GAE(lambda), value loss, entropy bonus.
+
+    r_t = pi(a_t|x_t; theta) / mu(a_t|x_t)         (mu: the behaviour policy, logged by the actor)
+    L   = -mean(min(r_t A_t, clip(r_t, 1-eps, 1+eps) A_t)) + c_v mean((V - R)^2) - c_e mean(H)
+
+The ratio is taken against the behaviour log-probabilities the actor sent, so a
+piece that is a version or two old is corrected by the same clipped ratio;
+pieces older than ``max_lag`` are dropped with ``stale="drop"``.
+
+    >>> ppo_clip_loss(torch.zeros(2), torch.zeros(2), torch.tensor([1.0, -1.0]), 0.2)
+    tensor(-0.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from common.config import OnPolicyConfig, PPOConfig
+from common.networks import policy_network, value_network
+from learner.onpolicy import Freshness, Piece
+from learner.returns import gae, normalize
+
+__all__ = ["ppo_clip_loss", "PPOTrainer"]
+
+
+def ppo_clip_loss(logp: torch.Tensor, logp_old: torch.Tensor, advantages: torch.Tensor, clip: float) -> torch.Tensor:
+    ratio = torch.exp(logp - logp_old)
+    unclipped = ratio * advantages
+    clipped = torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * advantages
+    return -torch.min(unclipped, clipped).mean()
+
+
+class PPOTrainer:
+    """Collects ``steps_per_update`` transitions of pieces, then several epochs of mini-batch SGD."""
+
+    algo = "ppo"
+
+    def __init__(self, obs_shape, n_actions: int, cfg: PPOConfig, onpolicy: OnPolicyConfig, seed: int = 0):
+        torch.manual_seed(seed)
+        self.cfg, self.onpolicy = cfg, onpolicy
+        self.policy = policy_network(obs_shape, n_actions, cfg.hidden)
+        self.value = value_network(obs_shape, cfg.hidden)
+        self.params = list(self.policy.parameters()) + list(self.value.parameters())
+        self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5)
+        self.fresh = Freshness(onpolicy)
+        self.pieces: list[Piece] = []
+        self.batch_steps = 0
+        self.version = self.updates = 0
+        self.inserted = self.inserted_at_update = 0
+        self.rng = np.random.default_rng(seed)
+        self.last: dict[str, float] = {}
+
+    def observe(self, msg, arrays) -> None:
+        self.inserted += len(arrays["actions"])
+        piece = self.fresh.admit(msg, arrays, self.version)
+        if piece is not None:
+            self.pieces.append(piece)
+            self.batch_steps += len(piece)
+
+    def train(self, max_updates: int = 1) -> int:
+        if self.batch_steps < self.cfg.steps_per_update or max_updates < 1:
+            return 0
+        pieces, self.pieces, self.batch_steps = self.pieces, [], 0
+        self.last = self.update(pieces)
+        self.version += 1
+        self.updates += 1
+        self.inserted_at_update = self.inserted
+        return 1
+
+    def advantages(self, pieces: list[Piece]) -> tuple[torch.Tensor, torch.Tensor]:
+        adv, ret = [], []
+        with torch.no_grad():
+            for p in pieces:
+                values = self.value(torch.from_numpy(p.obs)).squeeze(1)
+                a, r = gae(torch.from_numpy(p.rewards), values[:-1], float(values[-1]), p.terminated,
+                           self.cfg.gamma, self.cfg.gae_lambda)
+                adv.append(a)
+                ret.append(r)
+        return torch.cat(adv), torch.cat(ret)
+
+    def update(self, pieces: list[Piece]) -> dict[str, float]:
+        obs = torch.from_numpy(np.concatenate([p.obs[:-1] for p in pieces]))
+        actions = torch.from_numpy(np.concatenate([p.actions for p in pieces]))
+        logp_old = torch.from_numpy(np.concatenate([p.behaviour_logp for p in pieces]))
+        adv, returns = self.advantages(pieces)
+        n = len(actions)
+        stats = {"pg": 0.0, "v": 0.0, "ent": 0.0, "clipfrac": 0.0, "k": 0}
+        for _ in range(self.cfg.epochs):
+            order = self.rng.permutation(n)
+            for start in range(0, n, self.cfg.minibatch_size):
+                idx = torch.from_numpy(order[start:start + self.cfg.minibatch_size])
+                logp_all = torch.log_softmax(self.policy(obs[idx]), dim=1)
+                logp = logp_all.gather(1, actions[idx].unsqueeze(1)).squeeze(1)
+                entropy = -(logp_all.exp() * logp_all).sum(dim=1).mean()
+                mb_adv = normalize(adv[idx])
+                pg = ppo_clip_loss(logp, logp_old[idx], mb_adv, self.cfg.clip)
+                v = 0.5 * ((self.value(obs[idx]).squeeze(1) - returns[idx]) ** 2).mean()
+                loss = pg + self.cfg.value_coef * v - self.cfg.entropy_coef * entropy
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if self.cfg.max_grad_norm > 0:
+                    torch.nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    clipped = ((torch.exp(logp - logp_old[idx]) - 1.0).abs() > self.cfg.clip).float().mean()
+                for key, val in (("pg", pg), ("v", v), ("ent", entropy), ("clipfrac", clipped)):
+                    stats[key] += float(val.detach())
+                stats["k"] += 1
+        k = max(stats["k"], 1)
+        return {"losses/policy_loss": stats["pg"] / k, "losses/value_loss": stats["v"] / k,
+                "losses/entropy": stats["ent"] / k, "losses/clipfrac": stats["clipfrac"] / k,
+                "charts/batch_steps": float(n)}
+
+    def insert_limit(self) -> int:
+        """One more batch of transitions past what the last update consumed."""
+        return self.inserted_at_update + self.cfg.steps_per_update
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.policy.state_dict()
+
+    def metrics(self) -> dict[str, float]:
+        return {**self.last, **self.fresh.metrics(), "onpolicy/batch_steps": float(self.batch_steps)}

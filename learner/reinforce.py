@@ -1,0 +1,128 @@
+"""REINFORCE with a baseline (Williams 1992) on whole episodes.
+
+    loss = -(1/N) * sum_i sum_t rho_t * (Q_hat(x_t, a_t) - b(x_t)) * log pi(a_t|x_t; theta)
+           - entropy_coef * mean entropy
+    Q_hat(x_t, a_t) = sum_{k>=t} gamma^(k-t) r_k
+
+b is a learned state-value network (default), the batch mean, or nothing; rho_t
+is 1 for fresh steps and a truncated importance ratio for stale steps kept by
+``stale="correct"``. Every update bumps the policy version.
+
+    >>> round(reinforce_loss(torch.log(torch.tensor([0.5, 0.25])), torch.tensor([1.0, 2.0]), torch.ones(2), 2).item(), 4)
+    1.7329
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import torch
+
+from common.config import OnPolicyConfig, ReinforceConfig
+from common.networks import policy_network, value_network
+from learner.onpolicy import EpisodeAssembler, Freshness, Piece
+from learner.returns import normalize, returns_to_go, truncated_ratios
+
+__all__ = ["reinforce_loss", "ReinforceTrainer"]
+
+
+def reinforce_loss(logp: torch.Tensor, advantages: torch.Tensor, rho: torch.Tensor, n_trajectories: int,
+                   entropy: torch.Tensor | None = None, entropy_coef: float = 0.0) -> torch.Tensor:
+    """The score-function surrogate whose gradient is the REINFORCE estimate."""
+    loss = -(rho.detach() * advantages.detach() * logp).sum() / max(n_trajectories, 1)
+    if entropy is not None and entropy_coef:
+        loss = loss - entropy_coef * entropy.mean()
+    return loss
+
+
+class ReinforceTrainer:
+    """Collects N whole episodes, then one policy-gradient step (and value-baseline steps)."""
+
+    algo = "reinforce"
+
+    def __init__(self, obs_shape, n_actions: int, cfg: ReinforceConfig, onpolicy: OnPolicyConfig, seed: int = 0):
+        torch.manual_seed(seed)
+        self.cfg, self.onpolicy = cfg, onpolicy
+        self.policy = policy_network(obs_shape, n_actions, cfg.hidden)
+        self.opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.value = value_network(obs_shape, cfg.hidden) if cfg.baseline == "value" else None
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.value_lr) if self.value else None
+        self.fresh, self.assembler = Freshness(onpolicy), EpisodeAssembler()
+        self.episodes: list[Piece] = []
+        self.version = self.updates = 0
+        self.inserted = self.inserted_at_update = 0
+        self.lengths: deque[int] = deque(maxlen=50)
+        self.last: dict[str, float] = {}
+
+    def observe(self, msg, arrays) -> None:
+        self.inserted += len(arrays["actions"])
+        piece = self.fresh.admit(msg, arrays, self.version)
+        if piece is None:
+            self.assembler.drop(int(msg.actor_id), int(msg.episode_id), bool(msg.terminated or msg.truncated))
+            return
+        episode = self.assembler.add(piece)
+        if episode is not None:
+            self.episodes.append(episode)
+            self.lengths.append(len(episode))
+
+    def train(self, max_updates: int = 1) -> int:
+        if len(self.episodes) < self.cfg.episodes_per_update or max_updates < 1:
+            return 0
+        batch, self.episodes = self.episodes[:self.cfg.episodes_per_update], self.episodes[self.cfg.episodes_per_update:]
+        self.last = self.update(batch)
+        self.version += 1
+        self.updates += 1
+        self.inserted_at_update = self.inserted
+        return 1
+
+    def update(self, episodes: list[Piece]) -> dict[str, float]:
+        obs = torch.from_numpy(np.concatenate([e.obs[:-1] for e in episodes]))
+        actions = torch.from_numpy(np.concatenate([e.actions for e in episodes]))
+        mu_logp = torch.from_numpy(np.concatenate([e.behaviour_logp for e in episodes]))
+        stale = torch.from_numpy(np.concatenate([e.stale for e in episodes]))
+        returns = torch.cat([returns_to_go(torch.from_numpy(e.rewards), self.cfg.gamma) for e in episodes])
+        if self.value is not None:
+            with torch.no_grad():
+                baseline = self.value(obs).squeeze(1)
+        elif self.cfg.baseline == "mean":
+            baseline = returns.mean().expand_as(returns)
+        else:
+            baseline = torch.zeros_like(returns)
+        advantages = returns - baseline
+        if self.cfg.normalize_advantages:
+            advantages = normalize(advantages)
+        logits = self.policy(obs)
+        logp_all = torch.log_softmax(logits, dim=1)
+        logp = logp_all.gather(1, actions.unsqueeze(1)).squeeze(1)
+        entropy = -(logp_all.exp() * logp_all).sum(dim=1)
+        rho = torch.where(stale, truncated_ratios(logp.detach(), mu_logp, self.onpolicy.rho_clip), torch.ones_like(logp))
+        loss = reinforce_loss(logp, advantages, rho, len(episodes), entropy, self.cfg.entropy_coef)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.max_grad_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
+        self.opt.step()
+        out = {"losses/policy_loss": float(loss.item()), "losses/entropy": float(entropy.mean().item()),
+               "charts/batch_return": float(np.mean([e.rewards.sum() for e in episodes]))}
+        if self.value is not None:
+            for _ in range(self.cfg.value_epochs):
+                v_loss = torch.nn.functional.mse_loss(self.value(obs).squeeze(1), returns)
+                self.value_opt.zero_grad(set_to_none=True)
+                v_loss.backward()
+                self.value_opt.step()
+            out["losses/value_loss"] = float(v_loss.item())
+        return out
+
+    def insert_limit(self) -> int:
+        """Enough env steps for one more batch of N episodes, at the recent episode length."""
+        if not self.lengths:
+            return 0
+        return self.inserted_at_update + int(np.mean(self.lengths) * self.cfg.episodes_per_update) + 1
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.policy.state_dict()
+
+    def metrics(self) -> dict[str, float]:
+        return {**self.last, **self.fresh.metrics(), "onpolicy/discarded_episodes": float(self.assembler.discarded),
+                "onpolicy/batch_episodes": float(len(self.episodes))}

@@ -1,0 +1,142 @@
+"""Returns, advantages and losses of REINFORCE and PPO on hand-computed trajectories; staleness."""
+
+import numpy as np
+import pytest
+import torch
+
+from common import wire
+from common.config import OnPolicyConfig, PPOConfig, ReinforceConfig
+from learner.onpolicy import EpisodeAssembler, Freshness
+from learner.ppo import PPOTrainer, ppo_clip_loss
+from learner.reinforce import ReinforceTrainer, reinforce_loss
+from learner.returns import gae, returns_to_go, truncated_ratios
+
+
+def test_return_to_go_by_hand():
+    r = torch.tensor([1.0, 0.0, 2.0])
+    # G2 = 2 ; G1 = 0 + 0.9*2 = 1.8 ; G0 = 1 + 0.9*1.8 = 2.62
+    assert torch.allclose(returns_to_go(r, 0.9), torch.tensor([2.62, 1.8, 2.0]))
+    assert torch.allclose(returns_to_go(r, 0.5, bootstrap=4.0), torch.tensor([1 + 0.5 * (0 + 0.5 * (2 + 0.5 * 4)), 0.5 * (2 + 2), 4.0]))
+
+
+def test_gae_by_hand_terminal_and_bootstrapped():
+    r, v = torch.tensor([1.0, 1.0]), torch.tensor([0.5, 0.25])
+    gamma, lam = 0.9, 0.5
+    # terminal: delta1 = 1 - 0.25 = 0.75 ; delta0 = 1 + 0.9*0.25 - 0.5 = 0.725 ; A0 = 0.725 + 0.45*0.75
+    adv, ret = gae(r, v, last_value=10.0, terminated=True, gamma=gamma, lam=lam)
+    assert torch.allclose(adv, torch.tensor([0.725 + 0.45 * 0.75, 0.75]))
+    assert torch.allclose(ret, adv + v)
+    # cut piece: bootstrap from V(x_T) = 2 -> delta1 = 1 + 0.9*2 - 0.25 = 2.55
+    adv, _ = gae(r, v, last_value=2.0, terminated=False, gamma=gamma, lam=lam)
+    assert torch.allclose(adv, torch.tensor([0.725 + 0.45 * 2.55, 2.55]))
+    # lambda = 1 with a terminal end is the Monte-Carlo return minus the value
+    adv, _ = gae(r, v, 0.0, True, gamma, 1.0)
+    assert torch.allclose(adv, returns_to_go(r, gamma) - v)
+
+
+def test_reinforce_loss_and_its_gradient_by_hand():
+    theta = torch.zeros(2, requires_grad=True)  # logits of a 2-action softmax: pi = (0.5, 0.5)
+    logp = torch.log_softmax(theta, 0)[torch.tensor([0, 1, 0])]
+    adv = torch.tensor([2.0, -1.0, 1.0])
+    loss = reinforce_loss(logp, adv, torch.ones(3), n_trajectories=1)
+    assert loss.item() == pytest.approx(-(2 - 1 + 1) * np.log(0.5))
+    loss.backward()
+    # d log pi(0) / d theta = (0.5, -0.5), d log pi(1) / d theta = (-0.5, 0.5)
+    expected = -(2 * np.array([0.5, -0.5]) - 1 * np.array([-0.5, 0.5]) + 1 * np.array([0.5, -0.5]))
+    assert np.allclose(theta.grad.numpy(), expected)
+
+
+def test_ppo_clip_loss_by_hand():
+    adv = torch.tensor([1.0, 1.0, -1.0])
+    logp_old = torch.log(torch.tensor([0.5, 0.5, 0.5]))
+    logp = torch.log(torch.tensor([0.8, 0.55, 0.2]))  # ratios 1.6, 1.1, 0.4
+    # min(1.6, 1.2)*1 = 1.2 ; min(1.1, 1.1) = 1.1 ; min(-0.4, -0.8) = -0.8
+    assert ppo_clip_loss(logp, logp_old, adv, 0.2).item() == pytest.approx(-(1.2 + 1.1 - 0.8) / 3)
+
+
+def test_truncated_importance_ratios():
+    rho = truncated_ratios(torch.log(torch.tensor([0.9, 0.1])), torch.log(torch.tensor([0.3, 0.4])), rho_clip=1.0)
+    assert torch.allclose(rho, torch.tensor([1.0, 0.25]))
+
+
+def _episode_msg(actor, episode, version, rewards, seq=0, obs_dim=4, terminated=True, logp=-0.69):
+    t = len(rewards)
+    return wire.Rollout(actor_id=actor, episode_id=episode, seq=seq, policy_version=version,
+                        observations=wire.from_numpy(np.random.rand(t + 1, obs_dim).astype(np.float32)),
+                        actions=wire.from_numpy(np.arange(t, dtype=np.int64) % 2),
+                        rewards=wire.from_numpy(np.asarray(rewards, np.float32)),
+                        log_probs=wire.from_numpy(np.full(t, logp, np.float32)), terminated=terminated)
+
+
+def _feed(trainer, msg):
+    trainer.observe(msg, wire.check_rollout(msg))
+
+
+def test_reinforce_updates_after_n_episodes_and_bumps_the_version():
+    trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), episodes_per_update=2), OnPolicyConfig())
+    before = [p.clone() for p in trainer.policy.parameters()]
+    _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0]))
+    assert trainer.train() == 0 and trainer.version == 0
+    _feed(trainer, _episode_msg(1, 0, 0, [1.0]))
+    assert trainer.train() == 1 and trainer.version == 1
+    assert any(not torch.equal(a, b) for a, b in zip(before, trainer.policy.parameters()))
+    assert trainer.insert_limit() == 4 + 2 * 2 + 1  # inserted + N * mean length + 1
+
+
+def test_an_actor_stuck_on_an_old_version_is_dropped_never_used_as_fresh():
+    trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), episodes_per_update=1),
+                               OnPolicyConfig(max_lag=1, stale="drop"))
+    trainer.version = 5
+    _feed(trainer, _episode_msg(0, 0, 3, [1.0, 1.0]))  # two versions behind: stale
+    assert trainer.train() == 0 and trainer.episodes == []
+    assert trainer.metrics()["onpolicy/dropped_steps"] == 2 and trainer.metrics()["onpolicy/dropped_fraction"] == 1.0
+    _feed(trainer, _episode_msg(1, 0, 4, [1.0]))  # one behind: within max_lag
+    assert trainer.train() == 1 and trainer.metrics()["onpolicy/dropped_fraction"] == pytest.approx(2 / 3)
+
+
+def test_stale_data_kept_for_correction_is_weighted_by_truncated_ratios():
+    trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), episodes_per_update=2, baseline="none",
+                                                        normalize_advantages=False),
+                               OnPolicyConfig(max_lag=0, stale="correct", rho_clip=1.0))
+    trainer.version = 2
+    behaviour_logp = np.log(0.9)  # the old policy was sure; the current one (about 0.5) is not
+    _feed(trainer, _episode_msg(0, 0, 1, [1.0], logp=behaviour_logp))
+    _feed(trainer, _episode_msg(1, 0, 2, [1.0], logp=behaviour_logp))
+    stale_flags = [e.stale.tolist() for e in trainer.episodes]
+    assert stale_flags == [[True], [False]] and trainer.metrics()["onpolicy/corrected_steps"] == 1
+    obs = torch.from_numpy(np.concatenate([e.obs[:-1] for e in trainer.episodes]))
+    with torch.no_grad():
+        pi = torch.softmax(trainer.policy(obs), 1)[torch.arange(2), torch.tensor([0, 0])]
+    rho = truncated_ratios(torch.log(pi), torch.full((2,), behaviour_logp), 1.0)
+    assert rho[0] < 0.7  # the stale step counts for less than a fresh one (weight 1)
+
+
+def test_pieces_join_into_episodes_and_a_dropped_piece_discards_its_episode():
+    fresh, asm = Freshness(OnPolicyConfig(max_lag=0, stale="drop")), EpisodeAssembler()
+
+    def piece(ep, version, end, seq):
+        msg = _episode_msg(0, ep, version, [1.0, 2.0], seq=seq, terminated=end)
+        return msg, fresh.admit(msg, wire.check_rollout(msg), learner_version=1)
+
+    msg, p = piece(0, 1, False, 0)
+    assert asm.add(p) is None
+    msg, p = piece(0, 1, True, 1)
+    whole = asm.add(p)
+    assert len(whole) == 4 and whole.rewards.tolist() == [1, 2, 1, 2] and whole.obs.shape == (5, 4)
+    msg, p = piece(1, 0, False, 2)  # stale: dropped, so episode 1 cannot be completed
+    assert p is None
+    asm.drop(0, 1, episode_end=False)
+    msg, p = piece(1, 1, True, 3)
+    assert asm.add(p) is None and asm.discarded == 1
+
+
+def test_ppo_trains_on_a_full_batch_of_pieces():
+    trainer = PPOTrainer((4,), 2, PPOConfig(hidden=(8,), steps_per_update=6, epochs=2, minibatch_size=4),
+                         OnPolicyConfig(max_lag=0, stale="drop"))
+    _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0], terminated=False))
+    assert trainer.train() == 0
+    _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0], seq=1))
+    assert trainer.train() == 1 and trainer.version == 1 and trainer.metrics()["charts/batch_steps"] == 6
+    assert trainer.insert_limit() == 6 + 6
+    _feed(trainer, _episode_msg(0, 1, 0, [1.0]))  # made by version 0, now stale
+    assert trainer.metrics()["onpolicy/dropped_steps"] == 1
