@@ -47,23 +47,36 @@ class LatestWeights:
 
 
 class CreditGate:
-    """Blocks an actor while the learner has accepted all the env steps it can use for now."""
+    """Blocks an actor while the learner has accepted all the env steps it can use for now.
+
+    The learner's last Credit says how many steps it had and how many it accepts; the
+    steps this actor sent since that message count against the limit too, so an actor
+    never outruns a learner that is busy with a long update.
+    """
 
     def __init__(self):
         self._credit = None
+        self._since = 0
         self._cond = threading.Condition()
         self.waited_s = 0.0
 
     def offer(self, credit) -> None:
         with self._cond:
-            self._credit = credit
+            self._credit, self._since = credit, 0
             self._cond.notify_all()
+
+    def sent(self, steps: int) -> None:
+        with self._cond:
+            self._since += steps
+
+    def _blocked(self) -> bool:
+        c = self._credit
+        return c is not None and c.insert_limit > 0 and c.inserted + self._since >= c.insert_limit
 
     def wait(self, stop: threading.Event, poll: float = 0.05) -> None:
         start = time.monotonic()
         with self._cond:
-            while not stop.is_set() and self._credit is not None and self._credit.insert_limit > 0 \
-                    and self._credit.inserted >= self._credit.insert_limit:
+            while not stop.is_set() and self._blocked():
                 self._cond.wait(poll)
         self.waited_s += time.monotonic() - start
 
@@ -128,6 +141,7 @@ def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> d
                                                      values=values)))
 
         def send(msg):
+            gate.sent(int(msg.rewards.shape[0]))
             rollout_pub.put(wire.encode(msg))
             counters["actor/rollouts_published"] += 1
 

@@ -87,7 +87,14 @@ class Bus:
         self.drops = DropCounter(f"{role}/{ident}")
         self.session = _open(bus, mode, listen)
         self._declared: list = []
-        self._token = self.session.liveliness().declare_token(keys.alive(run, role, ident)) if token else None
+        self._token = None
+        if token:
+            self.announce()
+
+    def announce(self) -> None:
+        """Declare this process's liveliness token (roles that must be wired first pass token=False)."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(keys.alive(self.run, self.role, self.ident))
 
     def __enter__(self) -> "Bus":
         return self

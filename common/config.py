@@ -67,9 +67,9 @@ class DQNConfig:
 class OnPolicyConfig:
     """What REINFORCE and PPO share: data freshness and the acting side."""
 
-    max_lag: int = option(1, "oldest data used, in policy versions behind the learner")
-    stale: str = option("drop", "data older than max_lag: drop it (and count it), or keep it and correct it "
-                        "with truncated importance ratios (V-trace style)", choices=("drop", "correct"))
+    max_lag: int = option(0, "data more than this many policy versions behind the learner is stale")
+    stale: str = option("correct", "stale data: drop it (and count it), or keep it and weight it by truncated "
+                        "importance ratios (V-trace style)", choices=("drop", "correct"))
     rho_clip: float = option(1.0, "'correct': importance ratios pi/mu are truncated at this value")
     unroll: int = option(0, "transitions per rollout message (0: whole episodes)")
 
@@ -79,7 +79,7 @@ class ReinforceConfig:
     hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP")
     lr: float = option(1e-3, "Adam learning rate of the policy")
     value_lr: float = option(1e-3, "Adam learning rate of the value baseline")
-    gamma: float = option(0.99, "discount factor of the return-to-go")
+    gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 30-step episodes)")
     baseline: str = option("value", "what is subtracted from the return-to-go",
                            choices=("value", "mean", "none"))
     entropy_coef: float = option(0.0, "entropy bonus weight")
@@ -93,12 +93,12 @@ class ReinforceConfig:
 class PPOConfig:
     hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy and value MLPs")
     lr: float = option(3e-4, "Adam learning rate (policy and value)")
-    gamma: float = option(0.99, "discount factor")
+    gamma: float = option(0.9, "discount factor (lane switching: 30-step episodes)")
     gae_lambda: float = option(0.95, "GAE lambda")
     clip: float = option(0.2, "clipped surrogate: ratio kept in [1-clip, 1+clip]")
     epochs: int = option(10, "passes over each batch")
     minibatch_size: int = option(64, "transitions per SGD mini-batch")
-    steps_per_update: int = option(2048, "transitions per batch (whole pieces; each update bumps the version)")
+    steps_per_update: int = option(512, "transitions per batch (whole pieces; each update bumps the version)")
     value_coef: float = option(0.5, "value loss weight")
     entropy_coef: float = option(0.0, "entropy bonus weight")
     max_grad_norm: float = option(0.5, "clip the gradient's global norm to this (0: no clipping)")

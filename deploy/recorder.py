@@ -53,13 +53,12 @@ def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", gr
                     bus.drops.drop(exc.kind, key, str(exc))
 
         bus.subscribe_raw(keys.everything(cfg.run), on_sample)
-        # The token comes after the subscription: whoever sees it knows recording has begun.
-        token = bus.session.liveliness().declare_token(keys.alive(cfg.run, "recorder", 0))
+        bus.announce()  # after the subscription: whoever sees the token knows recording has begun
         if ready is not None:
             ready.set()
-        stop.wait()
+        while not stop.wait(0.2):
+            pass
         time.sleep(grace_s)  # messages already in flight from other roles
-        token.undeclare()
         counts = dict(archive.counts)
     log.info("recorder wrote %d messages to %s", sum(counts.values()), path)
     return counts

@@ -57,7 +57,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
         if msg.command == wire.Control.STOP:
             stop.set()
 
-    with Bus(cfg.bus, cfg.run, "learner", 0) as bus:
+    with Bus(cfg.bus, cfg.run, "learner", 0, token=False) as bus:
         weights_pub = bus.publisher(keys.weights(cfg.run))
         credit_pub = bus.publisher(keys.credit(cfg.run))
         control_pub = bus.publisher(keys.control(cfg.run))
@@ -66,6 +66,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
         bus.serve(keys.weights(cfg.run), lambda: current["weights"])
         bus.subscribe(keys.control(cfg.run), "Control", on_control)
         bus.subscribe(keys.rollouts(cfg.run), "Rollout", ingest.on_message)
+        bus.announce()  # only now: an actor that sees the learner alive may publish rollouts
 
         def publish_weights():
             msg = to_message(trainer.state_dict(), trainer.version, trainer.algo, trainer.updates)
@@ -73,9 +74,15 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
             weights_pub.put(wire.encode(msg))
             counts["weights_published"] += 1
 
-        def publish_credit():
-            credit_pub.put(wire.encode(wire.Credit(insert_limit=trainer.insert_limit(),
-                                                   inserted=counts["env_steps"], wall_time=time.time())))
+        credit_state = {"sent": (-1, -1), "at": 0.0}
+
+        def publish_credit(force: bool = False):
+            """Tell actors what the learner has and accepts, when that changed (at most every 20 ms)."""
+            state = (trainer.insert_limit(), counts["env_steps"])
+            if force or (state != credit_state["sent"] and time.monotonic() - credit_state["at"] > 0.02):
+                credit_state["sent"], credit_state["at"] = state, time.monotonic()
+                credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
+                                                       wall_time=time.time())))
 
         start = time.monotonic()
 
@@ -101,8 +108,8 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
             return values
 
         publish_weights()
-        publish_credit()
-        finished, last_metrics, last_credit, last_credit_time = False, 0.0, 0, 0.0
+        publish_credit(force=True)
+        finished, last_metrics = False, 0.0
         while not stop.is_set():
             for msg, arrays in ingest.drain(timeout=0.005):
                 counts["env_steps"] += len(arrays["actions"])
@@ -115,13 +122,12 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
                     recent_crashes.append(float(msg.crashed))
                 trainer.observe(msg, arrays)
             if not finished:
+                publish_credit()  # before a possibly long update: actors must not run on an old credit
                 version = trainer.version
                 trainer.train(max_updates=64)
                 if trainer.version != version:
-                    publish_weights()
-                if trainer.insert_limit() != last_credit and time.monotonic() - last_credit_time > 0.02:
-                    last_credit, last_credit_time = trainer.insert_limit(), time.monotonic()
-                    publish_credit()
+                    publish_weights()  # weights before credit, so released actors act with them
+                publish_credit()
                 if counts["env_steps"] >= cfg.steps:
                     finished = True
                     publish_weights()

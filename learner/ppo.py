@@ -113,8 +113,8 @@ class PPOTrainer:
                 "charts/batch_steps": float(n)}
 
     def insert_limit(self) -> int:
-        """One more batch of transitions past what the last update consumed."""
-        return self.inserted_at_update + self.cfg.steps_per_update
+        """Just the transitions the batch still lacks (dropped stale pieces do not fill it)."""
+        return self.inserted + max(self.cfg.steps_per_update - self.batch_steps, 0)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.policy.state_dict()

@@ -14,8 +14,6 @@ is 1 for fresh steps and a truncated importance ratio for stale steps kept by
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 import torch
 
@@ -52,7 +50,6 @@ class ReinforceTrainer:
         self.episodes: list[Piece] = []
         self.version = self.updates = 0
         self.inserted = self.inserted_at_update = 0
-        self.lengths: deque[int] = deque(maxlen=50)
         self.last: dict[str, float] = {}
 
     def observe(self, msg, arrays) -> None:
@@ -64,7 +61,6 @@ class ReinforceTrainer:
         episode = self.assembler.add(piece)
         if episode is not None:
             self.episodes.append(episode)
-            self.lengths.append(len(episode))
 
     def train(self, max_updates: int = 1) -> int:
         if len(self.episodes) < self.cfg.episodes_per_update or max_updates < 1:
@@ -115,10 +111,12 @@ class ReinforceTrainer:
         return out
 
     def insert_limit(self) -> int:
-        """Enough env steps for one more batch of N episodes, at the recent episode length."""
-        if not self.lengths:
-            return 0
-        return self.inserted_at_update + int(np.mean(self.lengths) * self.cfg.episodes_per_update) + 1
+        """Actors may start another episode while the batch still lacks episodes, and wait once it is full.
+
+        Counted in episodes, not steps: a step budget taken from past episode lengths would
+        stall as soon as episodes grow longer than it.
+        """
+        return self.inserted + (1 if len(self.episodes) < self.cfg.episodes_per_update else 0)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.policy.state_dict()

@@ -74,13 +74,15 @@ def _feed(trainer, msg):
 
 def test_reinforce_updates_after_n_episodes_and_bumps_the_version():
     trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), episodes_per_update=2), OnPolicyConfig())
+    assert trainer.insert_limit() == 1
     before = [p.clone() for p in trainer.policy.parameters()]
     _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0]))
     assert trainer.train() == 0 and trainer.version == 0
     _feed(trainer, _episode_msg(1, 0, 0, [1.0]))
+    assert trainer.insert_limit() == 4  # the batch is full: actors wait for the update
     assert trainer.train() == 1 and trainer.version == 1
     assert any(not torch.equal(a, b) for a, b in zip(before, trainer.policy.parameters()))
-    assert trainer.insert_limit() == 4 + 2 * 2 + 1  # inserted + N * mean length + 1
+    assert trainer.insert_limit() == 4 + 1  # the next batch is empty: actors may start an episode
 
 
 def test_an_actor_stuck_on_an_old_version_is_dropped_never_used_as_fresh():
@@ -134,7 +136,7 @@ def test_ppo_trains_on_a_full_batch_of_pieces():
     trainer = PPOTrainer((4,), 2, PPOConfig(hidden=(8,), steps_per_update=6, epochs=2, minibatch_size=4),
                          OnPolicyConfig(max_lag=0, stale="drop"))
     _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0], terminated=False))
-    assert trainer.train() == 0
+    assert trainer.train() == 0 and trainer.insert_limit() == 3 + 3
     _feed(trainer, _episode_msg(0, 0, 0, [1.0, 1.0, 1.0], seq=1))
     assert trainer.train() == 1 and trainer.version == 1 and trainer.metrics()["charts/batch_steps"] == 6
     assert trainer.insert_limit() == 6 + 6
