@@ -16,7 +16,7 @@ from common.config import RunConfig
 from common.envs import crashed, env_spec, make_env, stay_action
 from common.weights import load_checkpoint
 
-__all__ = ["EvalResult", "evaluate", "greedy_policy_from_checkpoint", "baseline_policy", "evaluate_run"]
+__all__ = ["EvalResult", "play_episode", "evaluate", "greedy_policy_from_checkpoint", "baseline_policy", "evaluate_run"]
 
 
 @dataclass(frozen=True)
@@ -32,21 +32,27 @@ class EvalResult:
         return asdict(self)
 
 
+def play_episode(env, policy, seed: int) -> tuple[float, int, bool]:
+    """One episode reset with ``seed``: (return, length, crashed)."""
+    obs, _ = env.reset(seed=seed)
+    total, length, done, info = 0.0, 0, False, {}
+    while not done:
+        action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        length += 1
+        done = terminated or truncated
+    return total, length, crashed(info)
+
+
 def evaluate(env, policy, episodes: int, seed: int, name: str = "policy", progress=None) -> EvalResult:
     """Run ``episodes`` episodes, episode k reset with ``seed + k``."""
     returns, lengths, crashes = [], [], []
     for k in range(episodes):
-        obs, _ = env.reset(seed=seed + k)
-        total, length, done, info = 0.0, 0, False, {}
-        while not done:
-            action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            length += 1
-            done = terminated or truncated
+        total, length, crash = play_episode(env, policy, seed + k)
         returns.append(total)
         lengths.append(length)
-        crashes.append(crashed(info))
+        crashes.append(crash)
         if progress is not None:
             progress(1)
     r = np.asarray(returns)

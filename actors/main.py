@@ -15,6 +15,7 @@ import time
 
 from actors.actor import Actor, EpisodeStats
 from actors.exploration import epsilon_schedule
+from actors.lifecycle import stop_signal
 from actors.policies import behaviour_policy, unroll_for
 from common import keys, wire
 from common.bus import Bus
@@ -94,27 +95,12 @@ def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> d
     obs_shape, n_actions = env_spec(env)
     policy = behaviour_policy(cfg, obs_shape, n_actions,
                               epsilon_schedule(actor_id, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
-    weights, gate, stop = LatestWeights(), CreditGate(), threading.Event()
-    learner_seen = threading.Event()
-
-    def on_control(_key, msg):
-        if msg.command in (wire.Control.STOP, wire.Control.FINISHED):
-            stop.set()
-
-    def on_alive(key, alive):
-        role, _ = keys.alive_role(key)
-        if role == "learner":
-            if alive:
-                learner_seen.set()
-            elif learner_seen.is_set():
-                log.warning("actor %d: the learner left the bus; stopping", actor_id)
-                stop.set()
+    weights, gate = LatestWeights(), CreditGate()
 
     with Bus(cfg.bus, cfg.run, "actor", actor_id) as bus:
+        stop = stop_signal(bus, cfg.run, actor_id)
         bus.subscribe(keys.weights(cfg.run), "Weights", lambda _k, m: weights.offer(m))
         bus.subscribe(keys.credit(cfg.run), "Credit", lambda _k, m: gate.offer(m))
-        bus.subscribe(keys.control(cfg.run), "Control", on_control)
-        bus.watch_alive(keys.all_alive(cfg.run), on_alive)
         rollout_pub = bus.publisher(keys.rollout(cfg.run, actor_id))
         metrics_pub = bus.publisher(keys.metrics(cfg.run, "actor", actor_id))
         counters = {"actor/rollouts_published": 0, "actor/episodes": 0}

@@ -18,11 +18,12 @@ import time
 
 import numpy as np
 
+from actors.evaluate import play_episode
 from actors.policies import behaviour_policy
 from common import keys, perturbation, wire
 from common.bus import Bus
 from common.config import RunConfig
-from common.envs import crashed, env_spec, make_env
+from common.envs import env_spec, make_env
 from common.networks import set_single_thread
 
 __all__ = ["run_search_actor", "LatestGeneration", "score"]
@@ -56,19 +57,8 @@ class LatestGeneration:
 
 def score(env, policy, seeds: list[int]) -> tuple[float, int, bool]:
     """Mean return of ``policy`` over one episode per reset seed, the steps taken, and whether any crashed."""
-    returns, steps, any_crash = [], 0, False
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        total, done, info = 0.0, False, {}
-        while not done:
-            action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            steps += 1
-            done = terminated or truncated
-        returns.append(total)
-        any_crash |= crashed(info)
-    return float(np.mean(returns)), steps, any_crash
+    played = [play_episode(env, policy, seed) for seed in seeds]
+    return float(np.mean([p[0] for p in played])), sum(p[1] for p in played), any(p[2] for p in played)
 
 
 def run_search_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:
@@ -77,28 +67,14 @@ def run_search_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.
     env = make_env(cfg.env, seed=cfg.seed + 1000 * (actor_id + 1))
     obs_shape, n_actions = env_spec(env)
     policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + actor_id, greedy=True)
-    generations, stop, learner_seen = LatestGeneration(), threading.Event(), threading.Event()
+    generations = LatestGeneration()
     counters = {"actor/fitness_published": 0, "actor/episodes": 0, "actor/env_steps": 0, "actor/generations": 0,
                 "actor/skipped_generations": 0, "actor/weights_queries": 0}
     state = {"theta": None, "version": -1}
 
-    def on_control(_key, msg):
-        if msg.command in (wire.Control.STOP, wire.Control.FINISHED):
-            stop.set()
-
-    def on_alive(key, alive):
-        role, _ = keys.alive_role(key)
-        if role == "learner":
-            if alive:
-                learner_seen.set()
-            elif learner_seen.is_set():
-                log.warning("actor %d: the learner left the bus; stopping", actor_id)
-                stop.set()
-
     with Bus(cfg.bus, cfg.run, "actor", actor_id) as bus:
+        stop = stop_signal(bus, cfg.run, actor_id)
         bus.subscribe(keys.generation(cfg.run), "Generation", lambda _k, m: generations.offer(m))
-        bus.subscribe(keys.control(cfg.run), "Control", on_control)
-        bus.watch_alive(keys.all_alive(cfg.run), on_alive)
         fitness_pub = bus.publisher(keys.fitness(cfg.run, actor_id))
         metrics_pub = bus.publisher(keys.metrics(cfg.run, "actor", actor_id))
 
