@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from actors.evaluate import play_episode
+from actors.lifecycle import stop_signal
 from actors.policies import behaviour_policy
 from common import keys, perturbation, wire
 from common.bus import Bus

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from common.config import RunConfig
-from common.options import ConfigError, add_arguments, from_dict, load_toml, merge, overrides_from_args, to_dict
+from common.options import ConfigError, add_arguments, from_dict, load_toml, merge, overrides_from_args
 
 __all__ = ["main", "build_parser", "resolve_config"]
 

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import torch
 
-from common.config import ALGOS, RunConfig
+from common.config import RunConfig
 
 __all__ = ["Trainer", "make_trainer"]
 
