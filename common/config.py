@@ -135,6 +135,9 @@ class BusConfig:
 class EvalConfig:
     episodes: int = option(10, "evaluation episodes at the end of training")
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k")
+    select_every: int = option(0, "the learner scores its greedy policy every this many updates and the "
+                                  "checkpoint keeps the best-scoring weights (0: the checkpoint is the last weights)")
+    select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)")
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,11 @@ class DQNTrainer:
     def insert_limit(self) -> int:
         return insert_limit(self.learner.updates, self.cfg)
 
+    @property
+    def network(self) -> torch.nn.Module:
+        """The acting network (what actors receive and the checkpoint holds)."""
+        return self.learner.q
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.learner.state_dict()
 

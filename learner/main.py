@@ -27,6 +27,7 @@ from common.options import to_dict
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
 from learner.ingest import RolloutIngest
+from learner.selection import BestWeights
 
 __all__ = ["run_learner", "CHECKPOINT_NAME", "SUMMARY_NAME"]
 
@@ -45,8 +46,8 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
     run_dir.mkdir(parents=True, exist_ok=True)
     env = make_env(cfg.env, seed=cfg.seed)
     obs_shape, n_actions = env_spec(env)
-    env.close()
     trainer = make_trainer(cfg, obs_shape, n_actions)
+    selector = BestWeights(env, cfg.eval)
     ingest = RolloutIngest(obs_shape)
     stop = threading.Event()
     recent_returns: deque[float] = deque(maxlen=20)
@@ -91,7 +92,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
             ingested = ingest.stats()
             pieces = max(ingested["ingest/rollouts"], 1.0)
             values = {
-                **trainer.metrics(), **ingested,
+                **trainer.metrics(), **ingested, **selector.metrics(),
                 "learner/env_steps": counts["env_steps"], "learner/episodes": counts["episodes"],
                 "learner/steps_per_s": counts["env_steps"] / elapsed, "learner/updates": trainer.updates,
                 "learner/updates_per_s": trainer.updates / elapsed, "policy/version": trainer.version,
@@ -128,12 +129,18 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
                 if trainer.version != version:
                     publish_weights()  # weights before credit, so released actors act with them
                 publish_credit()
+                if selector.maybe_score(trainer.updates, trainer.network):
+                    log.info("new best greedy score %.2f after %d updates", selector.best_score, trainer.updates)
                 if counts["env_steps"] >= cfg.steps:
                     finished = True
                     publish_weights()
-                    save_checkpoint(run_dir / CHECKPOINT_NAME, trainer.state_dict(),
+                    selector.maybe_score(trainer.updates, trainer.network, force=True)  # the last weights compete too
+                    best = selector.best_state is not None
+                    save_checkpoint(run_dir / CHECKPOINT_NAME, selector.best_state if best else trainer.state_dict(),
                                     {"algo": trainer.algo, "version": trainer.version, "updates": trainer.updates,
-                                     "env_steps": counts["env_steps"], "config": to_dict(cfg)})
+                                     "env_steps": counts["env_steps"], "config": to_dict(cfg),
+                                     "selected": "best" if best else "final",
+                                     "selected_updates": selector.best_updates if best else trainer.updates})
                     control_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
                                                              reason=f"budget of {cfg.steps} env steps reached")))
             if time.monotonic() - last_metrics > metrics_period:
@@ -141,5 +148,6 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
                 metrics()
         summary = metrics(final=True)
         summary["learner/finished"] = float(finished)
+    env.close()
     (run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2, sort_keys=True))
     return summary

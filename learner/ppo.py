@@ -116,6 +116,11 @@ class PPOTrainer:
         """Just the transitions the batch still lacks (dropped stale pieces do not fill it)."""
         return self.inserted + max(self.cfg.steps_per_update - self.batch_steps, 0)
 
+    @property
+    def network(self) -> torch.nn.Module:
+        """The acting network (what actors receive and the checkpoint holds)."""
+        return self.policy
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.policy.state_dict()
 

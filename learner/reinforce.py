@@ -118,6 +118,11 @@ class ReinforceTrainer:
         """
         return self.inserted + (1 if len(self.episodes) < self.cfg.episodes_per_update else 0)
 
+    @property
+    def network(self) -> torch.nn.Module:
+        """The acting network (what actors receive and the checkpoint holds)."""
+        return self.policy
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.policy.state_dict()
 

@@ -25,3 +25,4 @@ def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint):
     assert trained["episodes"] == 10
     assert trained["mean_return"] >= 400, summary["eval"]
     assert summary["learner"]["ingest/seq_gaps"] == 0
+    assert summary["learner"]["select/scores"] >= 10  # the config's checkpoint selection ran

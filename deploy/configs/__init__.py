@@ -1,0 +1,1 @@
+"""Example run configs (TOML): lanebus train --config deploy/configs/<name>.toml"""
