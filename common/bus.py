@@ -165,6 +165,30 @@ class Bus:
 
         self._declared.append(self.session.liveliness().declare_subscriber(key, on_sample, history=True))
 
+    def when_gone(self, roles: set[str], callback: Callable[[str, int], None]) -> None:
+        """``callback(role, ident)`` when a process of one of ``roles``, seen alive, leaves the bus.
+
+        This is how roles notice a launcher (and its router) or a learner that died without
+        a word: its liveliness token goes with it.
+        """
+        seen: set[tuple[str, int]] = set()
+        lock = threading.Lock()
+
+        def on_alive(key: str, alive: bool) -> None:
+            who = keys.alive_role(key)
+            if who[0] not in roles:
+                return
+            with lock:
+                if alive:
+                    seen.add(who)
+                    return
+                if who not in seen:
+                    return
+                seen.discard(who)
+            callback(*who)
+
+        self.watch_alive(keys.all_alive(self.run), on_alive)
+
     def close(self) -> None:
         for d in reversed(self._declared):
             try:

@@ -126,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                 results = [r.as_dict() for r in evaluate_run(cfg, args.checkpoint, progress=bar.update)]
             print(json.dumps(results, indent=2) if args.json else format_eval(results))
     except KeyboardInterrupt:
+        if args.role == "train":
+            print("lanebus train: interrupted; every role was stopped and the archive finished", file=sys.stderr)
         return 130
     except Exception as exc:
         from common.bus import BusError

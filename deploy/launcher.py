@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import subprocess
 import sys
 import threading
@@ -37,11 +38,27 @@ class RunFailed(RuntimeError):
     """A role process died or never came up; the message holds the tail of its log."""
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the launcher dies, however it dies (Linux).
+
+    A killed launcher takes the run's router with it, and Zenoh clients do not hear that
+    their peers' liveliness tokens are gone; without this the roles would run on as orphans.
+    SIGTERM lets each role finish cleanly (the recorder finishes its archive).
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class _Role:
     def __init__(self, name: str, argv: list[str], log_path: Path):
         self.name, self.log_path = name, log_path
         self._log = open(log_path, "wb")
-        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
 
     def failed(self) -> bool:
         return self.proc.poll() not in (None, 0)

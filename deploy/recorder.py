@@ -53,6 +53,8 @@ def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", gr
                     bus.drops.drop(exc.kind, key, str(exc))
 
         bus.subscribe_raw(keys.everything(cfg.run), on_sample)
+        # a launcher that died without STOP still leaves a finished archive
+        bus.when_gone({"launcher"}, lambda role, _i: (log.warning("the %s left the bus; finishing", role), stop.set()))
         bus.announce()  # after the subscription: whoever sees the token knows recording has begun
         if ready is not None:
             ready.set()

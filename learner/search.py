@@ -230,6 +230,7 @@ def run_search_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: floa
         bus.subscribe(keys.control(cfg.run), "Control", on_control)
         bus.subscribe(keys.all_fitness(cfg.run), "Fitness", inbox.on_message)
         bus.watch_alive(keys.all_alive(cfg.run), on_alive)
+        bus.when_gone({"launcher"}, lambda role, _i: (log.warning("the %s left the bus; stopping", role), stop.set()))
         bus.announce()  # only now: an actor that sees the learner alive finds its queryables and subscriptions
         weights_pub.put(wire.encode(current["weights"]))
         start = time.monotonic()
