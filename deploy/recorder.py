@@ -17,7 +17,7 @@ from pathlib import Path
 
 from common import keys, wire
 from common.archive import ArchiveWriter
-from common.bus import Bus
+from common.bus import Bus, stop_because
 from common.config import RunConfig
 from common.options import dumps_json
 
@@ -54,7 +54,7 @@ def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", gr
 
         bus.subscribe_raw(keys.everything(cfg.run), on_sample)
         # a launcher that died without STOP still leaves a finished archive
-        bus.when_gone({"launcher"}, lambda role, _i: (log.warning("the %s left the bus; finishing", role), stop.set()))
+        bus.when_gone({"launcher"}, lambda role, _ident: stop_because(stop, f"the {role} left the bus; finishing"))
         bus.announce()  # after the subscription: whoever sees the token knows recording has begun
         if ready is not None:
             ready.set()

@@ -19,7 +19,7 @@ from collections import deque
 from pathlib import Path
 
 from common import keys, wire
-from common.bus import Bus
+from common.bus import Bus, stop_because
 from common.config import SEARCH_ALGOS, RunConfig
 from common.envs import env_spec, make_env
 from common.networks import set_single_thread
@@ -66,7 +66,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
         current = {"weights": to_message(trainer.state_dict(), trainer.version, trainer.algo, 0)}
         bus.serve(keys.weights(cfg.run), lambda: current["weights"])
         bus.subscribe(keys.control(cfg.run), "Control", on_control)
-        bus.when_gone({"launcher"}, lambda role, _i: (log.warning("the %s left the bus; stopping", role), stop.set()))
+        bus.when_gone({"launcher"}, lambda role, _ident: stop_because(stop, f"the {role} left the bus; stopping"))
         bus.subscribe(keys.rollouts(cfg.run), "Rollout", ingest.on_message)
         bus.announce()  # only now: an actor that sees the learner alive may publish rollouts
 

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from common import keys, perturbation, wire
-from common.bus import Bus
+from common.bus import Bus, stop_because
 from common.config import RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
 from common.networks import policy_network, set_single_thread
@@ -230,7 +230,7 @@ def run_search_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: floa
         bus.subscribe(keys.control(cfg.run), "Control", on_control)
         bus.subscribe(keys.all_fitness(cfg.run), "Fitness", inbox.on_message)
         bus.watch_alive(keys.all_alive(cfg.run), on_alive)
-        bus.when_gone({"launcher"}, lambda role, _i: (log.warning("the %s left the bus; stopping", role), stop.set()))
+        bus.when_gone({"launcher"}, lambda role, _ident: stop_because(stop, f"the {role} left the bus; stopping"))
         bus.announce()  # only now: an actor that sees the learner alive finds its queryables and subscriptions
         weights_pub.put(wire.encode(current["weights"]))
         start = time.monotonic()
