@@ -17,10 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from common.config import OnPolicyConfig
+from common.networks import policy_network
 
-__all__ = ["Piece", "Freshness", "EpisodeAssembler", "concat"]
+__all__ = ["Piece", "Freshness", "EpisodeAssembler", "concat", "OnPolicyTrainer"]
 
 
 @dataclass
@@ -119,3 +121,37 @@ class EpisodeAssembler:
             return None
         del self._open[key]
         return parts[0] if len(parts) == 1 else concat(parts)
+
+
+class OnPolicyTrainer:
+    """What the REINFORCE and PPO trainers share: the acting policy, freshness, version and step counts."""
+
+    algo = ""
+
+    def __init__(self, obs_shape, n_actions: int, hidden: tuple[int, ...], onpolicy: OnPolicyConfig, seed: int):
+        torch.manual_seed(seed)
+        self.onpolicy = onpolicy
+        self.policy = policy_network(obs_shape, n_actions, hidden)
+        self.fresh = Freshness(onpolicy)
+        self.version = self.updates = self.inserted = 0
+        self.last: dict[str, float] = {}
+
+    def admit(self, msg, arrays) -> Piece | None:
+        """Count the piece's steps and pass it through :class:`Freshness` (None: dropped)."""
+        self.inserted += len(arrays["actions"])
+        return self.fresh.admit(msg, arrays, self.version)
+
+    def _updated(self, stats: dict[str, float]) -> int:
+        """Record one finished update: it bumps the policy version."""
+        self.last = stats
+        self.version += 1
+        self.updates += 1
+        return 1
+
+    @property
+    def network(self) -> torch.nn.Module:
+        """The acting network (what actors receive and the checkpoint holds)."""
+        return self.policy
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.policy.state_dict()

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from common.config import OnPolicyConfig, PPOConfig
-from common.networks import policy_network, value_network
-from learner.onpolicy import Freshness, Piece
+from common.networks import value_network
+from learner.onpolicy import OnPolicyTrainer, Piece
 from learner.returns import gae, normalize
 
 __all__ = ["ppo_clip_loss", "PPOTrainer"]
@@ -31,29 +31,23 @@ def ppo_clip_loss(logp: torch.Tensor, logp_old: torch.Tensor, advantages: torch.
     return -torch.min(unclipped, clipped).mean()
 
 
-class PPOTrainer:
+class PPOTrainer(OnPolicyTrainer):
     """Collects ``steps_per_update`` transitions of pieces, then several epochs of mini-batch SGD."""
 
     algo = "ppo"
 
     def __init__(self, obs_shape, n_actions: int, cfg: PPOConfig, onpolicy: OnPolicyConfig, seed: int = 0):
-        torch.manual_seed(seed)
-        self.cfg, self.onpolicy = cfg, onpolicy
-        self.policy = policy_network(obs_shape, n_actions, cfg.hidden)
+        super().__init__(obs_shape, n_actions, cfg.hidden, onpolicy, seed)
+        self.cfg = cfg
         self.value = value_network(obs_shape, cfg.hidden)
         self.params = list(self.policy.parameters()) + list(self.value.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5)
-        self.fresh = Freshness(onpolicy)
         self.pieces: list[Piece] = []
         self.batch_steps = 0
-        self.version = self.updates = 0
-        self.inserted = self.inserted_at_update = 0
         self.rng = np.random.default_rng(seed)
-        self.last: dict[str, float] = {}
 
     def observe(self, msg, arrays) -> None:
-        self.inserted += len(arrays["actions"])
-        piece = self.fresh.admit(msg, arrays, self.version)
+        piece = self.admit(msg, arrays)
         if piece is not None:
             self.pieces.append(piece)
             self.batch_steps += len(piece)
@@ -62,11 +56,7 @@ class PPOTrainer:
         if self.batch_steps < self.cfg.steps_per_update or max_updates < 1:
             return 0
         pieces, self.pieces, self.batch_steps = self.pieces, [], 0
-        self.last = self.update(pieces)
-        self.version += 1
-        self.updates += 1
-        self.inserted_at_update = self.inserted
-        return 1
+        return self._updated(self.update(pieces))
 
     def advantages(self, pieces: list[Piece]) -> tuple[torch.Tensor, torch.Tensor]:
         adv, ret = [], []
@@ -115,14 +105,6 @@ class PPOTrainer:
     def insert_limit(self) -> int:
         """Just the transitions the batch still lacks (dropped stale pieces do not fill it)."""
         return self.inserted + max(self.cfg.steps_per_update - self.batch_steps, 0)
-
-    @property
-    def network(self) -> torch.nn.Module:
-        """The acting network (what actors receive and the checkpoint holds)."""
-        return self.policy
-
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        return self.policy.state_dict()
 
     def metrics(self) -> dict[str, float]:
         return {**self.last, **self.fresh.metrics(), "onpolicy/batch_steps": float(self.batch_steps)}

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from common.config import OnPolicyConfig, ReinforceConfig
-from common.networks import policy_network, value_network
-from learner.onpolicy import EpisodeAssembler, Freshness, Piece
+from common.networks import value_network
+from learner.onpolicy import EpisodeAssembler, OnPolicyTrainer, Piece
 from learner.returns import normalize, returns_to_go, truncated_ratios
 
 __all__ = ["reinforce_loss", "ReinforceTrainer"]
@@ -34,27 +34,22 @@ def reinforce_loss(logp: torch.Tensor, advantages: torch.Tensor, rho: torch.Tens
     return loss
 
 
-class ReinforceTrainer:
+class ReinforceTrainer(OnPolicyTrainer):
     """Collects N whole episodes, then one policy-gradient step (and value-baseline steps)."""
 
     algo = "reinforce"
 
     def __init__(self, obs_shape, n_actions: int, cfg: ReinforceConfig, onpolicy: OnPolicyConfig, seed: int = 0):
-        torch.manual_seed(seed)
-        self.cfg, self.onpolicy = cfg, onpolicy
-        self.policy = policy_network(obs_shape, n_actions, cfg.hidden)
+        super().__init__(obs_shape, n_actions, cfg.hidden, onpolicy, seed)
+        self.cfg = cfg
         self.opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
         self.value = value_network(obs_shape, cfg.hidden) if cfg.baseline == "value" else None
         self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.value_lr) if self.value else None
-        self.fresh, self.assembler = Freshness(onpolicy), EpisodeAssembler()
+        self.assembler = EpisodeAssembler()
         self.episodes: list[Piece] = []
-        self.version = self.updates = 0
-        self.inserted = self.inserted_at_update = 0
-        self.last: dict[str, float] = {}
 
     def observe(self, msg, arrays) -> None:
-        self.inserted += len(arrays["actions"])
-        piece = self.fresh.admit(msg, arrays, self.version)
+        piece = self.admit(msg, arrays)
         if piece is None:
             self.assembler.drop(int(msg.actor_id), int(msg.episode_id), bool(msg.terminated or msg.truncated))
             return
@@ -66,11 +61,7 @@ class ReinforceTrainer:
         if len(self.episodes) < self.cfg.episodes_per_update or max_updates < 1:
             return 0
         batch, self.episodes = self.episodes[:self.cfg.episodes_per_update], self.episodes[self.cfg.episodes_per_update:]
-        self.last = self.update(batch)
-        self.version += 1
-        self.updates += 1
-        self.inserted_at_update = self.inserted
-        return 1
+        return self._updated(self.update(batch))
 
     def update(self, episodes: list[Piece]) -> dict[str, float]:
         obs = torch.from_numpy(np.concatenate([e.obs[:-1] for e in episodes]))
@@ -117,14 +108,6 @@ class ReinforceTrainer:
         stall as soon as episodes grow longer than it.
         """
         return self.inserted + (1 if len(self.episodes) < self.cfg.episodes_per_update else 0)
-
-    @property
-    def network(self) -> torch.nn.Module:
-        """The acting network (what actors receive and the checkpoint holds)."""
-        return self.policy
-
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        return self.policy.state_dict()
 
     def metrics(self) -> dict[str, float]:
         return {**self.last, **self.fresh.metrics(), "onpolicy/discarded_episodes": float(self.assembler.discarded),
