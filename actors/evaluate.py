@@ -1,22 +1,47 @@
-"""Evaluation over fixed seeds: the trained greedy policy and a baseline, on the same episodes.
+"""Evaluation over fixed seeds: the trained greedy policy beside every reference, on the same episodes.
 
-    result = evaluate(make_env(cfg.env), greedy_policy_from_checkpoint(cfg, path), episodes=10, seed=10_000)
-    print(result.mean_return, result.crash_rate)
+The references of lane switching are uniform random, each constant policy
+(always-left, always-stay, always-right) and the rule-based expert
+(actors/expert.py); any other env gets random and one constant policy per
+action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
+Episodes run in a pool of processes (one torch thread each), and the
+references' results are cached per env config, seeds and code (they do not
+depend on training), so a run pays only for its own policy.
+
+    results = evaluate_run(cfg, "runs/local-.../checkpoint.safetensors")
+    print(format_eval(results))
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
+import multiprocessing
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from actors.policies import ConstantPolicy, RandomPolicy, behaviour_policy
 from common.config import RunConfig
-from common.envs import crashed, env_spec, make_env, stay_action
+from common.envs import LANE_SWITCH_ID, crashed, env_spec, make_env
+from common.options import from_dict, to_dict
 from common.weights import load_checkpoint
 
-__all__ = ["EvalResult", "play_episode", "evaluate", "greedy_policy_from_checkpoint", "baseline_policy", "evaluate_run"]
+__all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy_from_checkpoint",
+           "reference_specs", "policy_by_name", "evaluate_run", "beats", "format_eval"]
+
+
+@dataclass(frozen=True)
+class Episode:
+    ret: float
+    length: int
+    crashed: bool
+    mean_speed: float  # [m/s] mean over decision steps of the ego's speed; nan for envs without one
+    lane_changes: int
 
 
 @dataclass(frozen=True)
@@ -25,39 +50,40 @@ class EvalResult:
     episodes: int
     mean_return: float
     std_return: float
+    stderr_return: float  # std / sqrt(episodes - 1): the standard error of the mean return
     crash_rate: float
+    mean_speed: float
+    lane_changes: float  # per episode
     mean_length: float
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
-def play_episode(env, policy, seed: int) -> tuple[float, int, bool]:
-    """One episode reset with ``seed``: (return, length, crashed)."""
+def play_episode(env, policy, seed: int) -> Episode:
+    """One episode reset with ``seed``."""
     obs, _ = env.reset(seed=seed)
-    total, length, done, info = 0.0, 0, False, {}
+    total, length, done, info, speeds, changes = 0.0, 0, False, {}, [], 0
     while not done:
         action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         length += 1
+        if "speed" in info:
+            speeds.append(float(info["speed"]))
+        changes += int(bool(info.get("lane_change", False)))
         done = terminated or truncated
-    return total, length, crashed(info)
+    return Episode(total, length, crashed(info), float(np.mean(speeds)) if speeds else math.nan, changes)
 
 
-def evaluate(env, policy, episodes: int, seed: int, name: str = "policy", progress=None) -> EvalResult:
-    """Run ``episodes`` episodes, episode k reset with ``seed + k``."""
-    returns, lengths, crashes = [], [], []
-    for k in range(episodes):
-        total, length, crash = play_episode(env, policy, seed + k)
-        returns.append(total)
-        lengths.append(length)
-        crashes.append(crash)
-        if progress is not None:
-            progress(1)
-    r = np.asarray(returns)
-    return EvalResult(name, episodes, float(r.mean()), float(r.std()), float(np.mean(crashes)),
-                      float(np.mean(lengths)))
+def summarize(name: str, episodes: list[Episode]) -> EvalResult:
+    r = np.asarray([e.ret for e in episodes])
+    n = len(r)
+    return EvalResult(name, n, float(r.mean()), float(r.std()), float(r.std() / math.sqrt(max(n - 1, 1))),
+                      float(np.mean([e.crashed for e in episodes])),
+                      float(np.mean([e.mean_speed for e in episodes])),
+                      float(np.mean([e.lane_changes for e in episodes])),
+                      float(np.mean([e.length for e in episodes])))
 
 
 def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
@@ -68,20 +94,145 @@ def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
     return policy
 
 
-def baseline_policy(env, seed: int = 0):
-    """Always-stay for lane switching; uniform random for envs without a 'stay' action."""
-    stay = stay_action(env)
-    if stay is not None:
-        return "always-stay", ConstantPolicy(stay)
-    return "random", RandomPolicy(env_spec(env)[1], seed)
+def reference_specs(env) -> list[tuple[str, tuple]]:
+    """(name, spec) of each reference policy for ``env``; specs are plain tuples a worker rebuilds."""
+    indexes = getattr(getattr(env.unwrapped, "action_type", None), "actions_indexes", None)
+    specs = [("random", ("random",))]
+    if indexes and "IDLE" in indexes:
+        for label, name in (("LANE_LEFT", "always-left"), ("IDLE", "always-stay"), ("LANE_RIGHT", "always-right")):
+            specs.append((name, ("constant", int(indexes[label]))))
+        specs.append(("expert", ("expert",)))
+    else:
+        specs += [(f"always-{a}", ("constant", a)) for a in range(env_spec(env)[1])]
+    return specs
 
 
-def evaluate_run(cfg: RunConfig, checkpoint: str | Path, progress=None) -> list[EvalResult]:
-    """The trained policy and the baseline beside it, on the same seeds."""
+def _policy(spec: tuple, env, cfg: RunConfig, seed: int):
+    kind = spec[0]
+    if kind == "random":
+        return RandomPolicy(env_spec(env)[1], seed)  # reseeded per episode: results do not depend on chunking
+    if kind == "constant":
+        return ConstantPolicy(spec[1])
+    if kind == "expert":
+        from actors.expert import LaneSwitchExpert
+
+        return LaneSwitchExpert(env)
+    if kind == "trained":
+        return greedy_policy_from_checkpoint(cfg, spec[1], env)
+    raise ValueError(f"unknown policy spec {spec!r}")
+
+
+def policy_by_name(name: str, env, cfg: RunConfig, checkpoint: str | Path | None = None, seed: int = 0):
+    """'trained' (the checkpoint's greedy policy) or a reference by its table name: expert, always-stay, ..."""
+    if name == "trained":
+        return _policy(("trained", str(checkpoint)), env, cfg, seed)
+    specs = dict(reference_specs(env))
+    if name not in specs:
+        raise ValueError(f"policy {name!r} is not valid for {cfg.env.id}; choose one of {['trained', *specs]}")
+    return _policy(specs[name], env, cfg, seed)
+
+
+def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
+    """A worker's share: one policy on some seeds (rebuilt here from plain data)."""
+    import torch
+
+    torch.set_num_threads(1)
+    cfg_json, spec, seeds = job
+    cfg = from_dict(RunConfig, json.loads(cfg_json))
     env = make_env(cfg.env)
-    trained = evaluate(env, greedy_policy_from_checkpoint(cfg, checkpoint, env), cfg.eval.episodes,
-                       cfg.eval.seed, f"{cfg.algo} (greedy)", progress)
-    name, base = baseline_policy(env, cfg.eval.seed)
-    baseline = evaluate(env, base, cfg.eval.episodes, cfg.eval.seed, name, progress)
+    policy = None if spec[0] == "random" else _policy(spec, env, cfg, 0)
+    out = [asdict(play_episode(env, policy or _policy(spec, env, cfg, s), s)) for s in seeds]
     env.close()
-    return [trained, baseline]
+    return out
+
+
+def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) -> Path:
+    here = Path(__file__).resolve().parent
+    code = b"".join(p.read_bytes() for p in (here / "expert.py", here / "evaluate.py", here / "policies.py",
+                                            here.parent / "common" / "lane_switch.py", here.parent / "common" / "envs.py"))
+    key = json.dumps({"env": to_dict(cfg.env), "seeds": seeds, "names": names}, sort_keys=True).encode()
+    return Path(cfg.out) / ".references" / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
+
+
+def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
+    if processes <= 1:
+        results = []
+        for job in jobs:
+            results.append(_play_chunk(job))
+            progress(len(job[2]))
+        return results
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        results = []
+        for job, res in zip(jobs, pool.imap(_play_chunk, jobs)):
+            results.append(res)
+            progress(len(job[2]))
+        return results
+
+
+def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool = False, processes: int = 0,
+                 cache: bool = True) -> list[EvalResult]:
+    """The trained greedy policy (if ``checkpoint``) and every reference, on seeds eval.seed + k.
+
+    ``processes``: worker processes (0: one per core, at most 8); ``progress``: show a progress bar.
+    """
+    processes = processes or min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+    env = make_env(cfg.env)
+    refs = reference_specs(env)
+    env.close()
+    seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
+    cache_path = _reference_cache_path(cfg, seeds, [n for n, _ in refs])
+    cached = json.loads(cache_path.read_text()) if cache and cache_path.is_file() else None
+    policies = ([(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)))] if checkpoint else []) \
+        + ([] if cached else refs)
+    chunk = max(1, math.ceil(len(seeds) / max(1, processes)))
+    cfg_json = json.dumps(to_dict(cfg))
+    bar = tqdm(total=len(seeds) * (len(policies) + (len(refs) if cached else 0)), unit="ep", desc="eval",
+               disable=not progress, dynamic_ncols=True)
+    labelled = [(name, (cfg_json, spec, seeds[i:i + chunk])) for name, spec in policies
+                for i in range(0, len(seeds), chunk)]
+    if cached:
+        bar.update(len(seeds) * len(refs))  # the cached references count as done
+    per_policy: dict[str, list[Episode]] = {}
+    with bar:
+        for (name, _), played in zip(labelled, _run_jobs([job for _, job in labelled], processes, bar.update)):
+            per_policy.setdefault(name, []).extend(Episode(**e) for e in played)
+    results = [summarize(name, per_policy[name]) for name, _ in policies]
+    if cached:
+        results += [EvalResult(**r) for r in cached]
+    elif cache:
+        cache_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps([r.as_dict() for r in results if r.policy in dict(refs)], indent=1))
+        tmp.replace(cache_path)
+    return results
+
+
+def beats(a: EvalResult, b: EvalResult, z: float = 2.0) -> bool:
+    """True when ``a``'s mean return is above ``b``'s by more than ``z`` standard errors of the difference."""
+    return a.mean_return - b.mean_return > z * math.hypot(a.stderr_return, b.stderr_return)
+
+
+def format_eval(results: list[dict]) -> str:
+    """The evaluation table; the best constant policy is marked, and the trained policy set against it."""
+    constants = [r for r in results if r["policy"].startswith("always-")]
+    best_constant = max(constants, key=lambda r: r["mean_return"])["policy"] if constants else None
+    rows = [f"evaluation over {results[0]['episodes']} fixed seeds (mean ± std, ± standard error):",
+            f"{'policy':<18} {'mean return':>11} {'± std':>7} {'± s.e.':>7} {'crash rate':>10} "
+            f"{'speed m/s':>9} {'lane chg':>8} {'length':>7}"]
+    for r in results:
+        name = r["policy"] + (" *" if r["policy"] == best_constant else "")
+        speed = "-" if r["mean_speed"] != r["mean_speed"] else f"{r['mean_speed']:.2f}"
+        rows.append(f"{name:<18} {r['mean_return']:>11.2f} {r['std_return']:>7.2f} {r['stderr_return']:>7.2f} "
+                    f"{r['crash_rate']:>10.2f} {speed:>9} {r['lane_changes']:>8.1f} {r['mean_length']:>7.1f}")
+    if best_constant:
+        rows.append("* the best constant policy")
+    trained = [r for r in results if r["policy"].endswith("(greedy)")]
+    by_name = {r["policy"]: r for r in results}
+    for t in trained:
+        for ref in ("always-stay", best_constant, "expert"):
+            if ref in by_name:
+                a, b = EvalResult(**t), EvalResult(**by_name[ref])
+                diff, se = a.mean_return - b.mean_return, math.hypot(a.stderr_return, b.stderr_return)
+                verdict = "beats" if beats(a, b) else ("below" if -diff > 2 * se else "ties")
+                rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} (s.e.) -> {verdict}")
+    return "\n".join(dict.fromkeys(rows))  # a reference named twice prints once

@@ -41,8 +41,15 @@ class Constant:
         return self.value
 
 
-def epsilon_schedule(actor_id: int, n_actors: int, dqn, total_steps: int):
-    """A single actor decays epsilon over a fraction of the budget; several use Ape-X's spread."""
-    if n_actors == 1:
-        return LinearDecay(dqn.epsilon_start, dqn.epsilon_final, int(dqn.exploration_fraction * total_steps))
-    return Constant(apex_epsilon(actor_id, n_actors, dqn.apex_epsilon, dqn.apex_alpha))
+def epsilon_schedule(actor_id: int, n_actors: int, dqn, actor_steps: int):
+    """The actor's epsilon: a linear decay over a fraction of its share of the budget, or Ape-X's fixed spread.
+
+    ``dqn.exploration`` 'auto' decays with fewer than ``dqn.apex_min_actors`` actors: Ape-X's spread is made
+    for many (with 2 it is a constant 0.4 on one actor and 0.0007 on the other, and nothing decays).
+    """
+    mode = dqn.exploration
+    if mode == "auto":
+        mode = "apex" if n_actors >= dqn.apex_min_actors else "decay"
+    if mode == "apex":
+        return Constant(apex_epsilon(actor_id, n_actors, dqn.apex_epsilon, dqn.apex_alpha))
+    return LinearDecay(dqn.epsilon_start, dqn.epsilon_final, int(dqn.exploration_fraction * actor_steps))

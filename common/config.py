@@ -11,7 +11,6 @@ folder and into the MCAP archive's metadata, and every role process reads it.
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import dataclass
 
 from common.options import ConfigError, option
@@ -28,13 +27,48 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
 
 @dataclass(frozen=True)
 class EnvConfig:
+    """The env; every field after ``id`` is a lane-switching option (README: "The lane-switching task")."""
+
     id: str = option("lanebus/LaneSwitch-v0", "gymnasium env id (any registered id, e.g. CartPole-v1)",
                      flag="--env")
+    variant: str = option("mixed", "lane switching: 'mixed' traffic of slow, middle and fast cars with lanebus's "
+                          "speed reward (the task); 'uniform' highway-env's stock traffic and reward with the "
+                          "cruise-controlled ego; 'stock' highway-env's own ego without cruise control",
+                          choices=("mixed", "uniform", "stock"))
     observation: str = option("kinematics", "lane switching observation: K closest cars, or an occupancy grid",
                               choices=("kinematics", "occupancy"))
-    vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds")
+    vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds "
+                              "(the ego included)")
+    actions: str = option("lateral", "lane switching actions: 'lateral' = left, stay, right; 'primitives' = "
+                          "the seed's seven: left aggressive/normal/slow, stay, right slow/normal/aggressive",
+                          choices=("lateral", "primitives"))
     base: str = option("highway-fast-v0", "lane switching: the highway-env scenario underneath",
                        choices=("highway-fast-v0", "highway-v0"))
+    traffic_speeds: tuple[float, ...] = option(
+        (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0),
+        "mixed traffic: other cars' preferred speeds [m/s] as (weight, low, high) triples of a mixture of "
+        "uniform bands")
+    cars: int = option(30, "mixed traffic: how many other cars the road holds")
+    duration: int = option(40, "mixed: episode length in seconds (the policy decides once a second)")
+    density: float = option(0.6, "mixed traffic: highway-env's vehicles_density (1: its stock spacing)")
+    set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]")
+    crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)")
+    lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun")
+
+    def __post_init__(self):
+        bands = self.traffic_speeds
+        if len(bands) == 0 or len(bands) % 3 or any(w <= 0 or lo > hi or lo <= 0
+                                                    for w, lo, hi in zip(bands[::3], bands[1::3], bands[2::3])):
+            raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
+                              "weight > 0 and 0 < low <= high")
+        if self.cars < 1 or self.duration < 1:
+            raise ConfigError(f"env.cars={self.cars} and env.duration={self.duration} must be at least 1")
+        if not 0 < self.density <= 5 or not 0 < self.set_speed <= 40 or self.vehicles < 1:
+            raise ConfigError(f"env.density={self.density} must be in (0, 5], env.set_speed={self.set_speed} "
+                              f"in (0, 40], env.vehicles={self.vehicles} at least 1")
+        if self.variant == "stock" and self.actions == "primitives":
+            raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "
+                              "'mixed' or 'uniform', not 'stock'")
 
 
 @dataclass(frozen=True)
@@ -53,11 +87,17 @@ class DQNConfig:
     double: bool = option(False, "Double DQN: the online net picks a', the target net scores it")
     loss: str = option("huber", "TD loss", choices=("huber", "mse"))
     max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)")
-    epsilon_start: float = option(1.0, "single actor: initial exploration epsilon")
-    epsilon_final: float = option(0.05, "single actor: final exploration epsilon")
-    exploration_fraction: float = option(0.1, "single actor: fraction of the budget over which epsilon decays")
-    apex_epsilon: float = option(0.4, "several actors: Ape-X base epsilon, eps_i = eps^(1 + alpha*i/(N-1))")
-    apex_alpha: float = option(7.0, "several actors: Ape-X alpha")
+    exploration: str = option("auto", "epsilon schedule of the actors: 'decay' = every actor decays linearly "
+                              "from epsilon_start to epsilon_final over exploration_fraction of its share of the "
+                              "budget; 'apex' = Ape-X's fixed eps_i = apex_epsilon^(1 + apex_alpha*i/(N-1)); "
+                              "'auto' = decay below apex_min_actors actors, else apex",
+                              choices=("auto", "decay", "apex"))
+    epsilon_start: float = option(1.0, "'decay': initial exploration epsilon")
+    epsilon_final: float = option(0.05, "'decay': final exploration epsilon")
+    exploration_fraction: float = option(0.1, "'decay': fraction of the budget over which epsilon decays")
+    apex_epsilon: float = option(0.4, "'apex': base epsilon, eps_i = eps^(1 + alpha*i/(N-1))")
+    apex_alpha: float = option(7.0, "'apex': alpha")
+    apex_min_actors: int = option(8, "'auto': this many actors or more use the Ape-X spread")
     unroll: int = option(8, "transitions per rollout message (short pieces: low latency)")
     weights_every: int = option(50, "publish weights every this many updates")
     credit_slack: int = option(1000, "env steps actors may run ahead of the update ratio before they wait")
@@ -133,7 +173,7 @@ class BusConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    episodes: int = option(10, "evaluation episodes at the end of training")
+    episodes: int = option(30, "evaluation episodes at the end of training (every reference plays the same seeds)")
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k")
     select_every: int = option(0, "the learner scores its greedy policy every this many updates and the "
                                   "checkpoint keeps the best-scoring weights (0: the checkpoint is the last weights)")
@@ -145,7 +185,7 @@ class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", "learning algorithm", choices=ALGOS)
     steps: int = option(8000, "env-step budget of the whole run (all actors together)")
-    actors: int = option(0, "actor processes (0: one per free core, by load average; at least one)")
+    actors: int = option(0, "actor processes (0: one per core; the resolved number is written to config.json)")
     seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)")
     out: str = option("runs", "folder that holds run folders")
     env: EnvConfig = option(EnvConfig(), "environment")
@@ -164,29 +204,14 @@ class RunConfig:
             raise ConfigError(f"actors={self.actors} must be 0 (auto) or more")
 
 
-def _busy_cores(cores: int, window: float = 0.5) -> float:
-    """How many cores other processes keep busy right now (from /proc/stat; 0 where it is missing)."""
-    def sample():
-        with open("/proc/stat") as f:
-            fields = [float(x) for x in f.readline().split()[1:]]
-        return sum(fields), fields[3] + fields[4]  # total, idle + iowait
-
-    try:
-        total0, idle0 = sample()
-        time.sleep(window)
-        total1, idle1 = sample()
-    except (OSError, ValueError, IndexError):
-        return 0.0
-    return cores * (1.0 - (idle1 - idle0) / max(total1 - total0, 1e-9))
-
-
 def auto_actor_count(requested: int = 0) -> int:
-    """Actors for ``requested``; 0 means one per free core (not kept busy by others), at least one.
+    """Actors for ``requested``; 0 means one per core this process may run on (at least one).
 
-    The learner gets no core of its own: for DQN on lane switching it needs about a tenth
-    of one, and on 2 cores two actors gave 2.5x the env steps/s of one (see README).
+    It depends on the machine, not on how busy it is at start, and `train` writes the resolved number
+    into the run's config.json, so ``--config runs/<run>/config.json`` repeats a run exactly. The
+    learner gets no core of its own: for DQN on lane switching it needs about a tenth of one.
     """
     if requested > 0:
         return requested
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, cores - round(_busy_cores(cores)))
+    return max(1, cores)

@@ -1,10 +1,23 @@
-"""The lane-switching env: highway-env's highway with a cruise-controlled ego car.
+"""The lane-switching env: a 3-lane highway whose traffic moves at different speeds.
 
 As in the seed, a smart cruise control does the longitudinal part: the ego car
-holds its set speed (30 m/s, the road's limit) and, like every other car here, slows behind a slower car
-(the Intelligent Driver Model) instead of running into it. The policy only
-decides lanes: left, stay or right. Staying behind a slow car costs speed
-reward; a lane change into a gap too small costs a crash.
+holds its comfortable set speed and, like every other car, slows behind a
+slower car (the Intelligent Driver Model) instead of running into it. The
+policy only decides lanes. Other cars "have different ideas about the optimal
+speed to drive at" (the seed): each draws its preferred speed from a mixture
+of slow, middle and fast bands, so lanes differ and changing lanes pays.
+
+Reward per decision step (1 s), written in the README:
+
+    r_t = min(v_t, v_set) / v_set  -  crash_penalty * crashed_t  -  lane_change_cost * changed_t
+
+so an episode's return is about its mean speed in units of v_set times its length.
+
+Variants (``variant``): ``mixed`` (the default, above), ``uniform`` (highway-env's
+stock traffic, all 21-24 m/s, and its stock reward, with the cruise-controlled
+ego: lanebus's task before mixed traffic), ``stock`` (highway-env's own ego
+without cruise control, stock traffic and reward, to set figures beside
+highway-env's published DQN recipe).
 
     env = LaneSwitchFastEnv(config=lane_switch_config())
 """
@@ -13,12 +26,41 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
+from highway_env import utils
 from highway_env.envs.common.action import DiscreteMetaAction
 from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
+from highway_env.vehicle.kinematics import Vehicle
 
-__all__ = ["CruiseControlVehicle", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config"]
+__all__ = ["CruiseControlVehicle", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
+           "VARIANTS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
+
+VARIANTS = ("mixed", "uniform", "stock")
+# (weight, low, high) per band [m/s]: slow trucks, ordinary traffic, fast cars (IDM caps at the 30 m/s limit)
+DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
+# Lane-change motion primitives: the lateral time constant of the steering controller [s].
+# highway-env's own is 0.6 s; 'aggressive' moves over about twice as fast, 'slow' about half as fast.
+PRIMITIVES = {"LANE_LEFT_AGGRESSIVE": ("LANE_LEFT", 0.3), "LANE_LEFT": ("LANE_LEFT", 0.6),
+              "LANE_LEFT_SLOW": ("LANE_LEFT", 1.4), "IDLE": ("IDLE", None),
+              "LANE_RIGHT_SLOW": ("LANE_RIGHT", 1.4), "LANE_RIGHT": ("LANE_RIGHT", 0.6),
+              "LANE_RIGHT_AGGRESSIVE": ("LANE_RIGHT", 0.3)}
+
+
+def sample_preferred_speeds(rng: np.random.Generator, n: int, bands=DEFAULT_TRAFFIC_SPEEDS) -> np.ndarray:
+    """``n`` preferred speeds from a mixture of uniform bands ``(w0, lo0, hi0, w1, lo1, hi1, ...)``."""
+    b = np.asarray(bands, dtype=float).reshape(-1, 3)
+    weights = b[:, 0] / b[:, 0].sum()
+    band = rng.choice(len(b), size=n, p=weights)
+    return rng.uniform(b[band, 1], b[band, 2])
+
+
+def lane_switch_reward(speed: float, set_speed: float, crashed: bool, changed: bool,
+                       crash_penalty: float, lane_change_cost: float) -> float:
+    """r = min(v, v_set)/v_set - crash_penalty*crashed - lane_change_cost*changed (v below 0 counts as 0)."""
+    progress = min(max(speed, 0.0), set_speed) / set_speed
+    return progress - crash_penalty * float(crashed) - lane_change_cost * float(changed)
 
 
 class CruiseControlVehicle(MDPVehicle):
@@ -31,17 +73,29 @@ class CruiseControlVehicle(MDPVehicle):
     DELTA = IDMVehicle.DELTA
     idm_acceleration = IDMVehicle.acceleration
     desired_gap = IDMVehicle.desired_gap
+    ACC_MAX_BRAKE = 6.0  # [m/s2] the cruise control's strongest braking
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args, set_speed: float | None = None, **kwargs):
         super().__init__(*args, **kwargs)
-        # The set speed is the top target speed (the road's limit); traffic is what slows it.
+        # The set speed defaults to the top target speed (the road's limit); traffic is what slows it.
         self.speed_index = self.target_speeds.size - 1
-        self.target_speed = self.index_to_speed(self.speed_index)
+        self.target_speed = float(set_speed) if set_speed else self.index_to_speed(self.speed_index)
+        self.lane_changes = 0
 
     def act(self, action=None) -> None:
+        if action in PRIMITIVES:
+            action, tau = PRIMITIVES[action]
+            if tau is not None:
+                self.KP_LATERAL = 1.0 / tau  # an instance attribute: this car's primitive, until the next one
+        before = self.target_lane_index
+        target = self.target_speed
         super().act(action)  # target lane, steering, and acceleration toward the set speed
+        self.target_speed = target  # MDPVehicle snaps it to its discrete speeds; the set speed is continuous
+        if self.target_lane_index != before and action in ("LANE_LEFT", "LANE_RIGHT"):
+            self.lane_changes += 1
         if self.crashed or not self.action:
             return
+        self.action["acceleration"] = self.speed_control(self.target_speed)
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
         follow = self.idm_acceleration(self, front)
         if self.lane_index != self.target_lane_index:  # mid-change: mind the car ahead in the new lane too
@@ -49,56 +103,133 @@ class CruiseControlVehicle(MDPVehicle):
             follow = min(follow, self.idm_acceleration(self, target_front))
         self.action["acceleration"] = max(min(self.action["acceleration"], follow), -self.ACC_MAX_BRAKE)
 
-    ACC_MAX_BRAKE = 6.0  # [m/s2] the cruise control's strongest braking
-
 
 class CruiseLateralAction(DiscreteMetaAction):
-    """DiscreteMetaAction whose ego car is cruise-controlled."""
+    """Lateral meta-actions (or the seed's seven primitives) for a cruise-controlled ego car."""
+
+    def __init__(self, env, primitives: bool = False, set_speed: float | None = None, **kwargs):
+        super().__init__(env, **kwargs)
+        self.set_speed = set_speed
+        if primitives:
+            self.actions = dict(enumerate(PRIMITIVES))
+            self.actions_indexes = {v: k for k, v in self.actions.items()}
 
     @property
     def vehicle_class(self):
-        return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds)
+        return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds, set_speed=self.set_speed)
 
 
-class _CruiseControlled:
+class _LaneSwitch:
+    """What the lanebus variants add to highway-env's highway: action type, traffic, reward, info."""
+
     def define_spaces(self) -> None:
         super().define_spaces()
         options = {k: v for k, v in self.config["action"].items() if k != "type"}
-        self.action_type = CruiseLateralAction(self, **options)
+        self.action_type = CruiseLateralAction(self, primitives=self.config["primitives"],
+                                               set_speed=self.config["set_speed"], **options)
         self.action_space = self.action_type.space()
 
+    def _create_vehicles(self) -> None:
+        if self.config["variant"] != "mixed":
+            return super()._create_vehicles()
+        other_type = utils.class_from_path(self.config["other_vehicles_type"])
+        ego = Vehicle.create_random(self.road, speed=25.0, lane_id=self.config["initial_lane_id"],
+                                    spacing=self.config["ego_spacing"])
+        ego = self.action_type.vehicle_class(self.road, ego.position, ego.heading, ego.speed)
+        self.controlled_vehicles = [ego]
+        self.road.vehicles.append(ego)
+        speeds = sample_preferred_speeds(self.np_random, self.config["vehicles_count"],
+                                         self.config["traffic_speeds"])
+        for speed in speeds:
+            # starting at its preferred speed, spaced for it, a car needs no braking to settle
+            vehicle = other_type.create_random(self.road, speed=float(speed),
+                                               spacing=1 / self.config["vehicles_density"])
+            vehicle.target_speed = float(speed)
+            vehicle.randomize_behavior()
+            if isinstance(self, HighwayEnvFast):
+                vehicle.check_collisions = False  # as highway-fast-v0: only the ego's collisions are checked
+            self.road.vehicles.append(vehicle)
 
-class LaneSwitchEnv(_CruiseControlled, HighwayEnv):
+    def _reset(self) -> None:
+        super()._reset()
+        self._changes_before = 0
+
+    def _simulate(self, action=None) -> None:
+        self._changes_before = self.vehicle.lane_changes
+        super()._simulate(action)
+
+    def _lane_changed(self) -> bool:
+        return self.vehicle.lane_changes != self._changes_before
+
+    def _reward(self, action) -> float:
+        if self.config["variant"] != "mixed":
+            return super()._reward(action)
+        forward_speed = float(self.vehicle.speed * np.cos(self.vehicle.heading))
+        return lane_switch_reward(forward_speed, self.vehicle.target_speed, self.vehicle.crashed,
+                                  self._lane_changed(), self.config["crash_penalty"],
+                                  self.config["lane_change_cost"])
+
+    def _info(self, obs, action=None) -> dict:
+        info = super()._info(obs, action)
+        info["lane_change"] = self._lane_changed()
+        info["lane"] = int(self.vehicle.lane_index[2])
+        return info
+
+
+class LaneSwitchEnv(_LaneSwitch, HighwayEnv):
     """Lane switching on highway-v0 (15 Hz simulation, 50 cars)."""
 
 
-class LaneSwitchFastEnv(_CruiseControlled, HighwayEnvFast):
+class LaneSwitchFastEnv(_LaneSwitch, HighwayEnvFast):
     """Lane switching on highway-fast-v0 (5 Hz simulation, 20 cars): the default."""
 
 
-def lane_switch_config(observation: str = "kinematics", vehicles: int = 5) -> dict:
-    """3 lanes, lateral meta-actions, and K-car kinematics or an occupancy grid."""
+def _observation(observation: str, vehicles: int) -> dict:
     if observation == "kinematics":
-        obs = {
+        return {
             "type": "Kinematics",
             "vehicles_count": vehicles,  # fixed size: absent cars are zero rows with presence 0
             "features": ["presence", "x", "y", "vx", "vy"],
+            # ego row absolute (its lane and speed), others relative; ranges that keep speed gaps visible
+            "features_range": {"x": [-100, 100], "y": [-12, 12], "vx": [-40, 40], "vy": [-40, 40]},
             "absolute": False,
             "normalize": True,
             "order": "sorted",
         }
-    elif observation == "occupancy":
-        obs = {
+    if observation == "occupancy":
+        return {
             "type": "OccupancyGrid",
-            "features": ["presence", "vx", "vy"],
-            "grid_size": [[-27.5, 27.5], [-27.5, 27.5]],
-            "grid_step": [5, 5],
+            "features": ["presence", "on_road", "vx"],
+            # 60 m ahead, 30 m behind, one row per lane offset (-8, -4, 0, 4, 8 m)
+            "grid_size": [[-30, 60], [-10, 10]],
+            "grid_step": [5, 4],
+            "features_range": {"vx": [-20, 20], "vy": [-20, 20]},
             "absolute": False,
         }
-    else:
-        raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
+    raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
+
+
+def lane_switch_config(observation: str = "kinematics", vehicles: int = 5, variant: str = "mixed",
+                       primitives: bool = False, traffic_speeds=DEFAULT_TRAFFIC_SPEEDS, density: float = 0.6,
+                       cars: int = 30, duration: int = 40,
+                       set_speed: float = 30.0, crash_penalty: float = 5.0, lane_change_cost: float = 0.0) -> dict:
+    """The highway-env config of one lane-switch variant: 3 lanes, lateral meta-actions, K-car kinematics
+    or an occupancy grid. ``uniform`` and ``stock`` keep highway-env's traffic density and reward."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant={variant!r} is not valid; choose one of {list(VARIANTS)}")
+    if variant == "stock" and primitives:
+        raise ValueError("variant='stock' is highway-env's own ego car: it has no lane-change primitives")
+    mixed = variant == "mixed"
     return {
         "lanes_count": 3,
-        "observation": obs,
+        "observation": _observation(observation, vehicles),
         "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True},
+        "variant": variant,
+        "primitives": primitives,
+        "traffic_speeds": tuple(traffic_speeds),
+        "vehicles_density": density if mixed else 1.0,
+        **({"vehicles_count": cars, "duration": duration} if mixed else {}),
+        "set_speed": set_speed if mixed else None,
+        "crash_penalty": crash_penalty,
+        "lane_change_cost": lane_change_cost,
     }

@@ -24,7 +24,7 @@ ROLES = {
     "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
     "record": "the recorder process: archives every message of a run to MCAP (started by train)",
     "inspect": "print an MCAP archive's channels, message counts, time span, schemas and metadata",
-    "eval": "evaluate a checkpoint on fixed seeds beside the baseline policy",
+    "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
 }
 
 
@@ -62,6 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner; its header holds "
                                               "the run's config, which --config and flags override")
             p.add_argument("--json", action="store_true", help="print the results as JSON")
+            p.add_argument("--video", metavar="OUT.gif", help="also render one episode into an animated GIF "
+                                                              "(highway-env's offscreen renderer)")
+            p.add_argument("--video-policy", default="trained",
+                           choices=["trained", "expert", "always-stay", "always-left", "always-right", "random"],
+                           help="which policy --video shows (default: trained)")
+            p.add_argument("--video-seed", type=int, default=None,
+                           help="reset seed of the video's episode (default: the first evaluation seed)")
+            p.add_argument("--no-table", action="store_true", help="with --video: skip the evaluation table")
     return parser
 
 
@@ -117,14 +125,20 @@ def main(argv: list[str] | None = None) -> int:
 
             run_recorder(cfg, args.archive, compression=args.compression)
         elif args.role == "eval":
-            from actors.evaluate import evaluate_run
-            from deploy.launcher import format_eval
+            from actors.evaluate import evaluate_run, format_eval
 
-            from tqdm import tqdm
+            if args.video:
+                from actors.evaluate import policy_by_name
+                from actors.video import record_episode
 
-            with tqdm(total=2 * cfg.eval.episodes, unit="ep", desc="eval") as bar:
-                results = [r.as_dict() for r in evaluate_run(cfg, args.checkpoint, progress=bar.update)]
-            print(json.dumps(results, indent=2) if args.json else format_eval(results))
+                seed = cfg.eval.seed if args.video_seed is None else args.video_seed
+                shown = record_episode(cfg, lambda env: policy_by_name(args.video_policy, env, cfg, args.checkpoint, seed),
+                                       seed, args.video, name=args.video_policy)
+                print(f"video: {shown['video']} ({shown['frames']} frames, {shown['steps']} steps, return "
+                      f"{shown['return']:.2f}{', crashed' if shown['crashed'] else ''})", file=sys.stderr)
+            if not (args.video and args.no_table):
+                results = [r.as_dict() for r in evaluate_run(cfg, args.checkpoint, progress=True)]
+                print(json.dumps(results, indent=2) if args.json else format_eval(results))
     except KeyboardInterrupt:
         if args.role == "train":
             print("lanebus train: interrupted; every role was stopped and the archive finished", file=sys.stderr)

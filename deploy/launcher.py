@@ -23,7 +23,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from actors.evaluate import evaluate_run
+from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.bus import Bus
 from common.config import RunConfig, auto_actor_count
@@ -201,23 +201,13 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
         for r in roles:
             r.end()
     learner_summary = json.loads((run_dir / SUMMARY_NAME).read_text())
-    with tqdm(total=2 * cfg.eval.episodes, unit="ep", disable=quiet, desc="eval") as bar:
-        results = evaluate_run(cfg, run_dir / CHECKPOINT_NAME, progress=bar.update)
+    results = evaluate_run(cfg, run_dir / CHECKPOINT_NAME, progress=not quiet)
     summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
                "eval": [r.as_dict() for r in results], "checkpoint": str(run_dir / CHECKPOINT_NAME),
                "archive": str(run_dir / ARCHIVE_NAME)}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     out(format_summary(summary))
     return summary
-
-
-def format_eval(results: list[dict]) -> str:
-    rows = [f"evaluation over {results[0]['episodes']} fixed seeds:",
-            f"{'policy':<16} {'mean return':>12} {'± std':>8} {'crash rate':>11} {'mean length':>12}"]
-    for r in results:
-        rows.append(f"{r['policy']:<16} {r['mean_return']:>12.2f} {r['std_return']:>8.2f} "
-                    f"{r['crash_rate']:>11.2f} {r['mean_length']:>12.1f}")
-    return "\n".join(rows)
 
 
 def format_summary(summary: dict) -> str:

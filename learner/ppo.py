@@ -77,9 +77,9 @@ class PPOTrainer(OnPolicyTrainer):
         n = len(actions)
         stats = {"pg": 0.0, "v": 0.0, "ent": 0.0, "clipfrac": 0.0, "k": 0}
         for _ in range(self.cfg.epochs):
-            order = self.rng.permutation(n)
-            for start in range(0, n, self.cfg.minibatch_size):
-                idx = torch.from_numpy(order[start:start + self.cfg.minibatch_size])
+            # ceil(n / size) mini-batches of near-equal size: no tiny last one gets a full step
+            for part in np.array_split(self.rng.permutation(n), max(1, n // self.cfg.minibatch_size)):
+                idx = torch.from_numpy(part)
                 logp_all = torch.log_softmax(self.policy(obs[idx]), dim=1)
                 logp = logp_all.gather(1, actions[idx].unsqueeze(1)).squeeze(1)
                 entropy = -(logp_all.exp() * logp_all).sum(dim=1).mean()

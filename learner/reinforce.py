@@ -2,7 +2,7 @@
 
     loss = -(1/N) * sum_i sum_t rho_t * (Q_hat(x_t, a_t) - b(x_t)) * log pi(a_t|x_t; theta)
            - entropy_coef * mean entropy
-    Q_hat(x_t, a_t) = sum_{k>=t} gamma^(k-t) r_k
+    Q_hat(x_t, a_t) = sum_{k>=t} gamma^(k-t) r_k  (+ gamma^(T-t) V(x_T) when the time limit cut the episode)
 
 b is a learned state-value network (default), the batch mean, or nothing; rho_t
 is 1 for fresh steps and a truncated importance ratio for stale steps kept by
@@ -63,12 +63,23 @@ class ReinforceTrainer(OnPolicyTrainer):
         batch, self.episodes = self.episodes[:self.cfg.episodes_per_update], self.episodes[self.cfg.episodes_per_update:]
         return self._updated(self.update(batch))
 
+    @torch.no_grad()
+    def _bootstrap(self, episode: Piece) -> float:
+        """V(x_T) for an episode cut by the time limit, as DQN and PPO bootstrap; 0 at a terminal state.
+
+        Without a value network (baseline 'mean' or 'none') there is nothing to bootstrap from.
+        """
+        if episode.terminated or self.value is None:
+            return 0.0
+        return float(self.value(torch.from_numpy(episode.obs[-1:])).squeeze())
+
     def update(self, episodes: list[Piece]) -> dict[str, float]:
         obs = torch.from_numpy(np.concatenate([e.obs[:-1] for e in episodes]))
         actions = torch.from_numpy(np.concatenate([e.actions for e in episodes]))
         mu_logp = torch.from_numpy(np.concatenate([e.behaviour_logp for e in episodes]))
         stale = torch.from_numpy(np.concatenate([e.stale for e in episodes]))
-        returns = torch.cat([returns_to_go(torch.from_numpy(e.rewards), self.cfg.gamma) for e in episodes])
+        returns = torch.cat([returns_to_go(torch.from_numpy(e.rewards), self.cfg.gamma, self._bootstrap(e))
+                             for e in episodes])
         if self.value is not None:
             with torch.no_grad():
                 baseline = self.value(obs).squeeze(1)

@@ -55,4 +55,9 @@ def test_apex_spread_and_single_actor_decay():
     assert eps[0] == 0.4 and np.isclose(eps[-1], 0.4 ** 8) and eps == sorted(eps, reverse=True)
     single = epsilon_schedule(0, 1, DQNConfig(epsilon_start=1.0, epsilon_final=0.1, exploration_fraction=0.5), 100)
     assert isinstance(single, LinearDecay) and single(0) == 1.0 and np.isclose(single(25), 0.55) and single(80) == 0.1
-    assert epsilon_schedule(2, 3, DQNConfig(), 100)(0) == apex_epsilon(2, 3)
+    assert epsilon_schedule(2, 3, DQNConfig(exploration="apex"), 100)(0) == apex_epsilon(2, 3)
+    # 'auto': few actors all decay (Ape-X's spread on 2 actors would be a constant 0.4 and 0.0007)
+    for i in range(2):
+        few = epsilon_schedule(i, 2, DQNConfig(), 1000)
+        assert isinstance(few, LinearDecay) and few(0) == 1.0 and few(1000) == 0.05
+    assert epsilon_schedule(9, 10, DQNConfig(), 1000)(0) == apex_epsilon(9, 10)

@@ -37,7 +37,7 @@ def test_k_closest_cars_and_occupancy_grid_options():
     obs, _ = env.reset(seed=0)
     assert env_spec(env) == ((10, 5), 3) and set(np.unique(obs[:, 0])) <= {0.0, 1.0}  # presence flags
     grid = make_env(EnvConfig(observation="occupancy"), seed=0)
-    assert env_spec(grid)[0] == (3, 11, 11)
+    assert env_spec(grid)[0] == (3, 18, 5)  # presence, on_road, vx; 90 m x 5 lane offsets
 
 
 def test_unknown_env_id_is_a_clear_error():

@@ -1,0 +1,109 @@
+"""The lane-switching task: its traffic, its reward, its lane-change primitives, and the expert's headroom."""
+
+import numpy as np
+import pytest
+
+from actors.evaluate import play_episode, summarize
+from actors.expert import LaneSwitchExpert
+from actors.policies import ConstantPolicy
+from common.config import ConfigError, EnvConfig
+from common.envs import make_env, stay_action
+from common.lane_switch import DEFAULT_TRAFFIC_SPEEDS, PRIMITIVES, lane_switch_reward, sample_preferred_speeds
+
+
+def test_preferred_speeds_follow_the_documented_mixture():
+    speeds = sample_preferred_speeds(np.random.default_rng(0), 200_000, DEFAULT_TRAFFIC_SPEEDS)
+    slow, middle, fast = (speeds <= 18.0), (speeds >= 20.0) & (speeds <= 24.0), (speeds >= 27.0)
+    assert slow.sum() + middle.sum() + fast.sum() == len(speeds)  # nothing falls between the bands
+    assert np.allclose([slow.mean(), middle.mean(), fast.mean()], [0.40, 0.40, 0.20], atol=0.005)
+    assert speeds.min() >= 14.0 and speeds.max() <= 31.0
+    assert abs(speeds[slow].mean() - 16.0) < 0.02 and abs(speeds[fast].mean() - 29.0) < 0.03  # uniform in a band
+    # two bands with weights 3:1 -> three quarters in the first
+    two = sample_preferred_speeds(np.random.default_rng(1), 100_000, (3.0, 10.0, 11.0, 1.0, 20.0, 21.0))
+    assert abs((two < 15).mean() - 0.75) < 0.005
+
+
+def test_the_cars_on_the_road_drive_at_their_drawn_speeds():
+    env = make_env(EnvConfig(), seed=0)
+    env.reset(seed=3)
+    others = [v for v in env.unwrapped.road.vehicles if v is not env.unwrapped.vehicle]
+    assert len(others) == 30
+    targets = np.array([v.target_speed for v in others])
+    assert (targets < 19).sum() >= 5 and (targets > 26).sum() >= 2  # slow and fast cars share the road
+    assert np.allclose([v.speed for v in others], targets)  # they start at their preferred speed
+
+
+def test_reward_formula_by_hand():
+    # r = min(v, v_set)/v_set - crash_penalty*crashed - lane_change_cost*changed
+    assert lane_switch_reward(24.0, 30.0, False, False, 5.0, 0.0) == pytest.approx(0.8)
+    assert lane_switch_reward(33.0, 30.0, False, False, 5.0, 0.0) == pytest.approx(1.0)  # capped at v_set
+    assert lane_switch_reward(15.0, 30.0, True, False, 5.0, 0.0) == pytest.approx(0.5 - 5.0)
+    assert lane_switch_reward(27.0, 30.0, False, True, 5.0, 0.1) == pytest.approx(0.9 - 0.1)
+    assert lane_switch_reward(-1.0, 30.0, False, False, 5.0, 0.0) == 0.0
+
+
+def test_env_rewards_are_the_formula_of_its_own_speed_and_lane_changes():
+    env = make_env(EnvConfig(lane_change_cost=0.25), seed=0)
+    env.reset(seed=5)
+    ego = env.unwrapped.vehicle
+    for action in (0, 1, 2, 1, 1):
+        _, reward, terminated, _, info = env.step(action)
+        v = ego.speed * np.cos(ego.heading)
+        expected = min(v, 30.0) / 30.0 - 5.0 * info["crashed"] - 0.25 * info["lane_change"]
+        assert reward == pytest.approx(expected)
+        if terminated:
+            break
+    assert env.unwrapped.config["duration"] == 40
+
+
+def _lane_change_seconds(primitive: str) -> float:
+    """Seconds from the command until the ego is within 0.5 m of the new lane's centre, on an empty road."""
+    env = make_env(EnvConfig(actions="primitives", cars=1, density=0.05), seed=0)
+    env.reset(seed=1, options={"config": {"initial_lane_id": 1}})
+    u = env.unwrapped
+    ego = u.vehicle
+    ego.act(primitive)
+    lane = u.road.network.get_lane(ego.target_lane_index)
+    assert ego.target_lane_index[2] != 1
+    dt, t = 1 / u.config["simulation_frequency"], 0.0
+    while abs(lane.local_coordinates(ego.position)[1]) > 0.5:
+        u.road.act()
+        u.road.step(dt)
+        t += dt
+        assert t < 10, f"{primitive} never reached the new lane"
+    return t
+
+
+def test_the_three_lane_change_primitives_take_clearly_different_times():
+    env = make_env(EnvConfig(actions="primitives"), seed=0)
+    assert env.action_space.n == 7 and list(env.unwrapped.action_type.actions.values()) == list(PRIMITIVES)
+    assert stay_action(env) == 3
+    for side in ("LEFT", "RIGHT"):
+        aggressive = _lane_change_seconds(f"LANE_{side}_AGGRESSIVE")
+        normal = _lane_change_seconds(f"LANE_{side}")
+        slow = _lane_change_seconds(f"LANE_{side}_SLOW")
+        assert aggressive * 2 <= normal and normal * 2 <= slow, (aggressive, normal, slow)
+
+
+def test_variants_and_bad_options():
+    uniform = make_env(EnvConfig(variant="uniform"), seed=0)
+    uniform.reset(seed=0)
+    targets = [v.target_speed for v in uniform.unwrapped.road.vehicles if v is not uniform.unwrapped.vehicle]
+    assert 20.5 < min(targets) and max(targets) < 24.5  # highway-env's stock traffic
+    stock = make_env(EnvConfig(variant="stock"), seed=0)
+    assert type(stock.unwrapped.vehicle).__name__ == "MDPVehicle"  # highway-env's own ego, no cruise control
+    with pytest.raises(ConfigError, match="traffic_speeds"):
+        EnvConfig(traffic_speeds=(0.5, 20.0))
+    with pytest.raises(ConfigError, match="primitives"):
+        EnvConfig(variant="stock", actions="primitives")
+
+
+def test_the_expert_beats_every_constant_policy_on_fixed_seeds():
+    env = make_env(EnvConfig(), seed=0)
+    seeds = range(10_000, 10_012)
+    expert = summarize("expert", [play_episode(env, LaneSwitchExpert(env), s) for s in seeds])
+    for action in (0, 1, 2):
+        constant = summarize(f"always-{action}", [play_episode(env, ConstantPolicy(action), s) for s in seeds])
+        assert expert.mean_return > constant.mean_return + 1.5, (expert, constant)
+        assert expert.mean_speed > constant.mean_speed + 1.5
+    assert expert.crash_rate == 0.0 and expert.lane_changes >= 1.0
