@@ -35,6 +35,9 @@ __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy_
            "reference_specs", "policy_by_name", "evaluate_run", "beats", "format_eval"]
 
 
+EVAL_PROTOCOL = 1  # bump when how an episode is played or scored changes: it invalidates cached references
+
+
 @dataclass(frozen=True)
 class Episode:
     ret: float
@@ -148,9 +151,13 @@ def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
 
 def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) -> Path:
     here = Path(__file__).resolve().parent
-    code = b"".join(p.read_bytes() for p in (here / "expert.py", here / "evaluate.py", here / "policies.py",
+    # the code the references' driving depends on, and this module's protocol (how an episode is scored)
+    code = b"".join(p.read_bytes() for p in (here / "expert.py", here / "policies.py",
                                             here.parent / "common" / "lane_switch.py", here.parent / "common" / "envs.py"))
-    key = json.dumps({"env": to_dict(cfg.env), "seeds": seeds, "names": names}, sort_keys=True).encode()
+    code += f"protocol {EVAL_PROTOCOL}".encode()
+    # what the policy observes does not change how the references drive: one cache for every observation
+    env = {k: v for k, v in to_dict(cfg.env).items() if k not in ("observation", "vehicles")}
+    key = json.dumps({"env": env, "seeds": seeds, "names": names}, sort_keys=True).encode()
     return Path(cfg.out) / ".references" / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
 
 

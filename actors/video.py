@@ -8,7 +8,6 @@ plays in real time; a caption line names the policy, step, speed, lane and retur
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,6 @@ def record_episode(cfg: RunConfig, make_policy, seed: int, path: str | Path, nam
     path = Path(path)
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise ValueError(f"video {str(path)!r}: the file name must end in one of {list(VIDEO_SUFFIXES)}")
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # offscreen: no display needed
     env = make_env(cfg.env, render_mode="rgb_array")
     policy = make_policy(env)
     hook = _FrameHook(env)

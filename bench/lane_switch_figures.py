@@ -1,51 +1,99 @@
-"""What `lanebus train --algo X` reaches on lane switching with its default budget, per algorithm.
+"""The README's lane-switching figures: each algorithm's training run, its evaluation beside every reference.
 
-Runs each algorithm's default training run one after another (each uses every free
-core) and prints a markdown table: greedy evaluation over the fixed seeds beside
-always-stay, crash rates, and wall time.
+Runs `lanebus train` for each experiment one after another (each uses every
+core), or with ``--collect`` only reads run folders already there, then prints
+a markdown table (greedy policy and references on the same 30 fixed seeds, mean
+± standard error, crash rate, mean speed, lane changes) and draws the learning
+curves into a PNG.
 
-    python bench/lane_switch_figures.py                 # all five, about 20 minutes on 2 cores
-    python bench/lane_switch_figures.py --algos dqn ppo --out /tmp/figures
+    python bench/lane_switch_figures.py                         # the default budget, all five algorithms
+    python bench/lane_switch_figures.py --budget long           # the documented longer budgets
+    python bench/lane_switch_figures.py --collect --out runs/figures --png docs/curves.png
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from common.config import ALGOS
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learning_curves import plot_runs  # noqa: E402
+
+# name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps)
+EXPERIMENTS = {
+    "default": {algo: ["--algo", algo] for algo in ("dqn", "reinforce", "ppo", "hillclimb", "es")},
+    "long": {
+        "dqn-20k": ["--algo", "dqn", "--steps", "20000"],
+        "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--env.observation", "occupancy"],
+        "ppo-30k": ["--algo", "ppo", "--steps", "30000"],
+        "reinforce-30k": ["--algo", "reinforce", "--steps", "30000"],
+        "es-20k": ["--algo", "es", "--steps", "20000"],
+        "hillclimb-20k": ["--algo", "hillclimb", "--steps", "20000"],
+    },
+}
+
+
+def row(name: str, summary: dict, wall: float | None) -> str:
+    ev = {r["policy"]: r for r in summary["eval"]}
+    trained = next(r for r in summary["eval"] if r["policy"].endswith("(greedy)"))
+    constants = [r for r in summary["eval"] if r["policy"].startswith("always-")]
+    best = max(constants, key=lambda r: r["mean_return"])
+    stay, expert = ev["always-stay"], ev["expert"]
+
+    def cell(r):
+        return f"{r['mean_return']:.2f} ± {r['stderr_return']:.2f}"
+
+    steps = int(summary["learner"].get("learner/env_steps", 0))
+    took = f"{wall:.0f} s" if wall else f"{summary['train_seconds']:.0f} s (training)"
+    return (f"| {name} | {cell(trained)} | {trained['crash_rate']:.2f} | {trained['mean_speed']:.2f} | "
+            f"{trained['lane_changes']:.1f} | {cell(stay)} | {best['policy']} {cell(best)} | {cell(expert)} | "
+            f"{steps} | {took} |")
+
+
+HEADER = ("| run | greedy return ± s.e. | crash rate | speed m/s | lane changes | always-stay | best constant | "
+          "expert | env steps | wall time |\n|---|---|---|---|---|---|---|---|---|---|")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS, help="algorithms to run")
+    parser.add_argument("--budget", default="default", choices=list(EXPERIMENTS), help="which experiment set")
+    parser.add_argument("--only", nargs="+", help="run only these experiments of the set")
     parser.add_argument("--out", default="runs/figures", help="folder for the run folders")
+    parser.add_argument("--collect", action="store_true", help="run nothing: tabulate the newest run folder "
+                                                               "of each experiment under --out")
+    parser.add_argument("--png", type=Path, help="also draw the learning curves into this PNG")
     parser.add_argument("extra", nargs="*", help="more `lanebus train` flags, after --")
     args = parser.parse_args()
-    rows = ["| algo | eval mean return | always-stay | crash rate (trained / stay) | env steps | wall time |",
-            "|---|---|---|---|---|---|"]
-    for algo in args.algos:
-        out = Path(args.out) / algo
-        start = time.monotonic()
-        res = subprocess.run([sys.executable, "-m", "deploy.cli", "train", "--algo", algo, "--run", algo,
-                              "--out", str(out), "--quiet", *args.extra], capture_output=True, text=True)
-        wall = time.monotonic() - start
-        if res.returncode != 0:
-            print(f"{algo} failed:\n{res.stderr[-3000:]}", file=sys.stderr)
-            rows.append(f"| {algo} | failed | | | | {wall:.0f} s |")
+    experiments = {k: v for k, v in EXPERIMENTS[args.budget].items() if not args.only or k in args.only}
+    rows, run_dirs = [HEADER], []
+    for name, flags in experiments.items():
+        wall = None
+        if not args.collect:
+            start = time.monotonic()
+            res = subprocess.run([sys.executable, "-m", "deploy.cli", "train", *flags, "--run", name,
+                                  "--out", args.out, "--quiet", *args.extra], capture_output=True, text=True)
+            wall = time.monotonic() - start
+            if res.returncode != 0:
+                print(f"{name} failed:\n{res.stderr[-3000:]}", file=sys.stderr)
+                rows.append(f"| {name} | failed | | | | | | | | {wall:.0f} s |")
+                continue
+        found = sorted(p for p in Path(args.out).glob(f"{name}-*/summary.json")
+                       if re.fullmatch(rf"{re.escape(name)}-\d{{8}}-\d{{6}}", p.parent.name))
+        if not found:
+            print(f"{name}: no finished run under {args.out}", file=sys.stderr)
             continue
-        summary = json.loads(sorted(out.glob(f"{algo}-*/summary.json"))[-1].read_text())
-        trained, stay = summary["eval"]
-        rows.append(f"| {algo} | {trained['mean_return']:.2f} ± {trained['std_return']:.2f} | "
-                    f"{stay['mean_return']:.2f} ± {stay['std_return']:.2f} | "
-                    f"{trained['crash_rate']:.2f} / {stay['crash_rate']:.2f} | "
-                    f"{int(summary['learner']['learner/env_steps'])} | {wall:.0f} s |")
+        run_dirs.append(found[-1].parent)
+        rows.append(row(name, json.loads(found[-1].read_text()), wall))
         print(rows[-1], flush=True)
     print("\n".join(rows))
+    if args.png and run_dirs:
+        plot_runs(run_dirs, args.png)
+        print(f"curves: {args.png}")
     return 0
 
 

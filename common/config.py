@@ -119,7 +119,7 @@ class ReinforceConfig:
     hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP")
     lr: float = option(1e-3, "Adam learning rate of the policy")
     value_lr: float = option(1e-3, "Adam learning rate of the value baseline")
-    gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 30-step episodes)")
+    gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 40-step episodes)")
     baseline: str = option("value", "what is subtracted from the return-to-go",
                            choices=("value", "mean", "none"))
     entropy_coef: float = option(0.0, "entropy bonus weight")
@@ -131,9 +131,10 @@ class ReinforceConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy and value MLPs")
-    lr: float = option(3e-4, "Adam learning rate (policy and value)")
-    gamma: float = option(0.9, "discount factor (lane switching: 30-step episodes)")
+    # highway-env's published PPO recipe: MLP 256-256, lr 5e-4, gamma 0.8, batch 64, 10 epochs
+    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the policy and value MLPs")
+    lr: float = option(5e-4, "Adam learning rate (policy and value)")
+    gamma: float = option(0.8, "discount factor (lane switching: 40-step episodes)")
     gae_lambda: float = option(0.95, "GAE lambda")
     clip: float = option(0.2, "clipped surrogate: ratio kept in [1-clip, 1+clip]")
     epochs: int = option(10, "passes over each batch")

@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
             print(inspect_archive(args.archive, as_json=args.json))
             return 0
         cfg = resolve_config(args)
+        if args.role == "eval" and args.video and not args.video.lower().endswith(".gif"):
+            raise ValueError(f"--video {args.video!r}: the file name must end in .gif")
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         parser.exit(2, f"lanebus: error: {exc}\n")
     _sigterm_as_interrupt()

@@ -73,6 +73,19 @@ class Freshness:
                      own["log_probs"].astype(np.float32, copy=False), np.full(t, stale), bool(msg.terminated),
                      bool(msg.truncated), done, int(msg.policy_version))
 
+    def rejudge(self, piece: Piece, learner_version: int) -> Piece | None:
+        """Judge a piece again when it is used: one that waited past a full batch may have gone stale."""
+        if learner_version - piece.version <= self.cfg.max_lag or piece.stale.all():
+            return piece
+        if self.cfg.stale == "drop":
+            self.used_steps -= len(piece)
+            self.dropped_steps += len(piece)
+            self.dropped_pieces += 1
+            return None
+        self.corrected_steps += int((~piece.stale).sum())
+        piece.stale = np.ones_like(piece.stale)
+        return piece
+
     def metrics(self) -> dict[str, float]:
         seen = self.used_steps + self.dropped_steps
         return {"onpolicy/dropped_steps": float(self.dropped_steps),

@@ -61,6 +61,10 @@ class ReinforceTrainer(OnPolicyTrainer):
         if len(self.episodes) < self.cfg.episodes_per_update or max_updates < 1:
             return 0
         batch, self.episodes = self.episodes[:self.cfg.episodes_per_update], self.episodes[self.cfg.episodes_per_update:]
+        # an episode that waited past a full batch was judged fresh against an older version
+        batch = [e for e in (self.fresh.rejudge(e, self.version) for e in batch) if e is not None]
+        if not batch:
+            return 0
         return self._updated(self.update(batch))
 
     @torch.no_grad()

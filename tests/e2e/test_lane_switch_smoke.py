@@ -20,8 +20,9 @@ def test_lane_switch_train_smoke_run(tmp_path, endpoint):
     (run_dir,) = list(tmp_path.glob("smoke-*"))
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["learner"]["learner/env_steps"] >= 60 and summary["learner"]["learner/updates"] > 0
-    trained, stay = summary["eval"]
-    assert stay["policy"] == "always-stay" and 0.0 <= stay["crash_rate"] <= 1.0
+    names = [r["policy"] for r in summary["eval"]]
+    assert names == ["dqn (greedy)", "random", "always-left", "always-stay", "always-right", "expert"]
+    assert all(0.0 <= r["crash_rate"] <= 1.0 and r["episodes"] == 2 for r in summary["eval"])
     assert (run_dir / "checkpoint.safetensors").is_file() and (run_dir / "config.json").is_file()
 
     shown = subprocess.run(LANEBUS + ["inspect", str(run_dir / "archive.mcap")], capture_output=True, text=True)
@@ -36,7 +37,22 @@ def test_lane_switch_train_smoke_run(tmp_path, endpoint):
                                           "--json"], capture_output=True, text=True, timeout=120)
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     results = json.loads(evaluated.stdout)
-    assert [r["policy"] for r in results] == ["dqn (greedy)", "always-stay"] and results[0]["mean_length"] > 0
+    assert [r["policy"] for r in results][:4] == ["dqn (greedy)", "random", "always-left", "always-stay"]
+    assert results[0]["mean_length"] > 0 and results[0]["mean_speed"] > 10
+
+    # see it drive: one episode of the expert into a GIF
+    video = run_dir / "expert.gif"
+    shown = subprocess.run(LANEBUS + ["eval", str(run_dir / "checkpoint.safetensors"), "--video", str(video),
+                                      "--video-policy", "expert", "--no-table"],
+                           capture_output=True, text=True, timeout=300)
+    assert shown.returncode == 0, shown.stderr[-2000:]
+    from PIL import Image
+
+    with Image.open(video) as gif:
+        assert gif.n_frames >= 100  # 40 s at 5 frames a second, plus the first
+    bad = subprocess.run(LANEBUS + ["eval", str(run_dir / "checkpoint.safetensors"), "--video", str(run_dir / "x.avi")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and ".gif" in bad.stderr
 
 
 def test_bad_options_name_themselves_and_the_choices(tmp_path):

@@ -142,3 +142,39 @@ def test_ppo_trains_on_a_full_batch_of_pieces():
     assert trainer.insert_limit() == 6 + 6
     _feed(trainer, _episode_msg(0, 1, 0, [1.0]))  # made by version 0, now stale
     assert trainer.metrics()["onpolicy/dropped_steps"] == 1
+
+
+def test_an_episode_that_waits_past_a_full_batch_is_judged_again_when_used():
+    trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), episodes_per_update=1),
+                               OnPolicyConfig(max_lag=0, stale="drop"))
+    _feed(trainer, _episode_msg(0, 0, 0, [1.0]))
+    _feed(trainer, _episode_msg(1, 0, 0, [1.0, 1.0]))  # fresh on arrival, but the batch is already full
+    assert trainer.train() == 1 and trainer.version == 1 and len(trainer.episodes) == 1
+    assert trainer.train() == 0 and trainer.episodes == []  # now one version old: dropped, never used as fresh
+    assert trainer.metrics()["onpolicy/dropped_steps"] == 2
+
+
+def test_reinforce_bootstraps_a_time_limit_truncation_from_its_value_baseline():
+    trainer = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), gamma=0.5), OnPolicyConfig())
+    ended = _episode_msg(0, 0, 0, [1.0, 1.0], terminated=True)
+    cut = _episode_msg(0, 1, 0, [1.0, 1.0], terminated=False)
+    cut.truncated = True
+    pieces = [trainer.fresh.admit(m, wire.check_rollout(m), 0) for m in (ended, cut)]
+    with torch.no_grad():
+        v_last = float(trainer.value(torch.from_numpy(pieces[1].obs[-1:])).squeeze())
+    assert trainer._bootstrap(pieces[0]) == 0.0 and trainer._bootstrap(pieces[1]) == pytest.approx(v_last)
+    # Q_hat_0 = 1 + 0.5 * (1 + 0.5 * V(x_2)) for the cut episode
+    assert returns_to_go(torch.tensor([1.0, 1.0]), 0.5, v_last)[0].item() == pytest.approx(1.5 + 0.25 * v_last)
+    no_value = ReinforceTrainer((4,), 2, ReinforceConfig(hidden=(8,), baseline="mean"), OnPolicyConfig())
+    assert no_value._bootstrap(pieces[1]) == 0.0
+
+
+def test_ppo_mini_batches_are_near_equal_none_tiny():
+    trainer = PPOTrainer((4,), 2, PPOConfig(hidden=(8,), steps_per_update=65, epochs=1, minibatch_size=64),
+                         OnPolicyConfig())
+    sizes = []
+    real_policy = trainer.policy
+    trainer.policy = lambda x: (sizes.append(len(x)), real_policy(x))[1]
+    _feed(trainer, _episode_msg(0, 0, 0, [1.0] * 65))
+    assert trainer.train() == 1
+    assert sizes == [65]  # 65 transitions with mini-batches of 64: one batch of 65, not 64 + 1

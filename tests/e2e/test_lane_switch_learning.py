@@ -1,0 +1,26 @@
+"""The default `lanebus train` (DQN, 8000 env steps, lane switching) beats always-stay through the distributed path."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from actors.evaluate import EvalResult, beats
+
+
+@pytest.mark.slow
+def test_default_dqn_run_beats_always_stay_on_lane_switching(tmp_path, endpoint):
+    res = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "train", "--actors", "2", "--run", "lanes", "--out", str(tmp_path),
+         "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
+        capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-4000:]
+    (run_dir,) = list(tmp_path.glob("lanes-*"))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    results = {r["policy"]: EvalResult(**r) for r in summary["eval"]}
+    trained, stay = results["dqn (greedy)"], results["always-stay"]
+    assert trained.episodes == stay.episodes == 30
+    assert beats(trained, stay), summary["eval"]  # by more than two standard errors of the difference
+    assert trained.crash_rate <= 0.1 and trained.mean_speed > stay.mean_speed
+    assert summary["learner"]["learner/env_steps"] >= 8000 and summary["learner"]["ingest/seq_gaps"] == 0
