@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common.run_folder import RunFolder
+
 
 class _SB3Greedy:
     def __init__(self, model):
@@ -67,7 +69,7 @@ def run_lanebus(steps: int, seed: int, out: Path, episodes: int, actors: int) ->
         raise SystemExit(f"lanebus train failed:\n{res.stderr[-3000:]}")
     summary = json.loads(sorted(out.glob("lanebus-dqn-*/summary.json"))[-1].read_text())
     summary["command_seconds"] = wall
-    summary["actors"] = json.loads((Path(summary["run_dir"]) / "config.json").read_text())["actors"]
+    summary["actors"] = json.loads(RunFolder(summary["run_dir"]).config.read_text())["actors"]
     return summary
 
 

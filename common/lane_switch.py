@@ -177,11 +177,11 @@ class _LaneSwitch:
 
 
 class LaneSwitchEnv(_LaneSwitch, HighwayEnv):
-    """Lane switching on highway-v0 (15 Hz simulation, 50 cars)."""
+    """Lane switching on highway-v0 (15 Hz simulation)."""
 
 
 class LaneSwitchFastEnv(_LaneSwitch, HighwayEnvFast):
-    """Lane switching on highway-fast-v0 (5 Hz simulation, 20 cars): the default."""
+    """Lane switching on highway-fast-v0 (5 Hz simulation; only the ego's collisions are checked): the default."""
 
 
 def _observation(observation: str, vehicles: int) -> dict:

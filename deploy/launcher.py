@@ -28,10 +28,9 @@ from common import keys, wire
 from common.bus import Bus
 from common.config import RunConfig, auto_actor_count
 from common.options import dumps_json
-from deploy.recorder import ARCHIVE_NAME
-from learner.main import CHECKPOINT_NAME, SUMMARY_NAME
+from common.run_folder import RunFolder
 
-__all__ = ["train", "RunFailed", "make_run_dir", "format_eval", "format_summary"]
+__all__ = ["train", "RunFailed", "format_eval", "format_summary"]
 
 
 class RunFailed(RuntimeError):
@@ -85,17 +84,6 @@ class _Role:
         self._log.close()
 
 
-def make_run_dir(cfg: RunConfig) -> Path:
-    """``<out>/<run>-<timestamp>``: a fresh folder per run, never overwriting an earlier one."""
-    base = Path(cfg.out) / f"{cfg.run}-{time.strftime('%Y%m%d-%H%M%S')}"
-    path, n = base, 1
-    while path.exists():
-        n += 1
-        path = Path(f"{base}-{n}")
-    path.mkdir(parents=True)
-    return path
-
-
 class _Watch:
     """What the launcher sees of the run: liveliness, the learner's metrics, FINISHED."""
 
@@ -135,9 +123,9 @@ def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], t
 def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
     """Run learner, actors and recorder to the step budget, then evaluate; returns the summary."""
     cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors))
-    run_dir = make_run_dir(cfg)
-    (run_dir / "logs").mkdir()
-    config_path = run_dir / "config.json"
+    folder = RunFolder.create(cfg.out, cfg.run)
+    run_dir = folder.root
+    config_path = folder.config
     config_path.write_text(dumps_json(cfg))
     role_cmd = [sys.executable, "-m", "deploy.cli"]
     common_args = ["--config", str(config_path)]
@@ -146,7 +134,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
     out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
 
     def start(name: str, role: str, extra: list[str]) -> _Role:
-        r = _Role(name, role_cmd + [role] + common_args + extra, run_dir / "logs" / f"{name}.log")
+        r = _Role(name, role_cmd + [role] + common_args + extra, folder.log(name))
         roles.append(r)
         return r
 
@@ -157,7 +145,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
         control = bus.publisher(keys.control(cfg.run))
         out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
         try:
-            recorder = start("recorder", "record", ["--archive", str(run_dir / ARCHIVE_NAME)])
+            recorder = start("recorder", "record", ["--archive", str(folder.archive)])
             _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
             learner = start("learner", "learner", ["--run-dir", str(run_dir)])
             _wait_alive(watch, [("learner", 0)], roles, start_timeout)
@@ -200,12 +188,12 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
             raise
         for r in roles:
             r.end()
-    learner_summary = json.loads((run_dir / SUMMARY_NAME).read_text())
-    results = evaluate_run(cfg, run_dir / CHECKPOINT_NAME, progress=not quiet)
+    learner_summary = json.loads(folder.learner_summary.read_text())
+    results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
     summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
-               "eval": [r.as_dict() for r in results], "checkpoint": str(run_dir / CHECKPOINT_NAME),
-               "archive": str(run_dir / ARCHIVE_NAME)}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+               "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
+               "archive": str(folder.archive)}
+    folder.summary.write_text(json.dumps(summary, indent=2))
     out(format_summary(summary))
     return summary
 

@@ -21,10 +21,9 @@ from common.bus import Bus, stop_because
 from common.config import RunConfig
 from common.options import dumps_json
 
-__all__ = ["run_recorder", "ARCHIVE_NAME"]
+__all__ = ["run_recorder"]
 
 log = logging.getLogger("lanebus.recorder")
-ARCHIVE_NAME = "archive.mcap"
 
 
 def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", grace_s: float = 0.5,

@@ -25,15 +25,14 @@ from common.envs import env_spec, make_env
 from common.networks import set_single_thread
 from common.options import to_dict
 from common.weights import save_checkpoint, to_message
+from common.run_folder import RunFolder
 from learner.algorithm import make_trainer
 from learner.ingest import RolloutIngest
 from learner.selection import BestWeights
 
-__all__ = ["run_learner", "CHECKPOINT_NAME", "SUMMARY_NAME"]
+__all__ = ["run_learner"]
 
 log = logging.getLogger("lanebus.learner")
-CHECKPOINT_NAME = "checkpoint.safetensors"
-SUMMARY_NAME = "learner_summary.json"
 
 
 def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5) -> dict:
@@ -137,7 +136,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
                     publish_weights()
                     selector.maybe_score(trainer.updates, trainer.network, force=True)  # the last weights compete too
                     best = selector.best_state is not None
-                    save_checkpoint(run_dir / CHECKPOINT_NAME, selector.best_state if best else trainer.state_dict(),
+                    save_checkpoint(RunFolder(run_dir).checkpoint, selector.best_state if best else trainer.state_dict(),
                                     {"algo": trainer.algo, "version": trainer.version, "updates": trainer.updates,
                                      "env_steps": counts["env_steps"], "config": to_dict(cfg),
                                      "selected": "best" if best else "final",
@@ -150,5 +149,5 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5
         summary = metrics(final=True)
         summary["learner/finished"] = float(finished)
     env.close()
-    (run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2, sort_keys=True))
+    RunFolder(run_dir).learner_summary.write_text(json.dumps(summary, indent=2, sort_keys=True))
     return summary

@@ -35,6 +35,7 @@ from common.envs import env_spec, make_env
 from common.networks import policy_network, set_single_thread
 from common.options import to_dict
 from common.weights import save_checkpoint, to_message
+from common.run_folder import RunFolder
 
 __all__ = ["centered_ranks", "es_coefficients", "hillclimb_coefficients", "FitnessInbox", "run_search_learner"]
 
@@ -184,7 +185,6 @@ def _score_arrays(gen, scores: dict) -> tuple[np.ndarray, np.ndarray | None, flo
 
 def run_search_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: float = 0.5) -> dict:
     """Announce generations, collect scores, move theta, until the env-step budget; then drain until STOP."""
-    from learner.main import CHECKPOINT_NAME, SUMMARY_NAME  # lazy: learner.main dispatches to this module
 
     set_single_thread()
     run_dir = Path(run_dir)
@@ -305,7 +305,7 @@ def run_search_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: floa
             inbox.open(None)
             current["weights"] = weights_message(version)  # also loads theta into net
             weights_pub.put(wire.encode(current["weights"]))
-            save_checkpoint(run_dir / CHECKPOINT_NAME, net.state_dict(),
+            save_checkpoint(RunFolder(run_dir).checkpoint, net.state_dict(),
                             {"algo": cfg.algo, "version": version, "updates": version,
                              "env_steps": inbox.stats()["env_steps"], "config": to_dict(cfg)})
             control_pub.put(wire.encode(wire.Control(
@@ -346,5 +346,5 @@ def run_search_learner(cfg: RunConfig, run_dir: str | Path, metrics_period: floa
                 metrics()
         summary = metrics(final=True)
         summary["learner/finished"] = float(finished)
-    (run_dir / SUMMARY_NAME).write_text(json.dumps(summary, indent=2, sort_keys=True))
+    RunFolder(run_dir).learner_summary.write_text(json.dumps(summary, indent=2, sort_keys=True))
     return summary

@@ -22,7 +22,7 @@ def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint):
     (run_dir,) = list(tmp_path.glob("cartpole-*"))
     summary = json.loads((run_dir / "summary.json").read_text())
     trained = summary["eval"][0]
-    assert trained["episodes"] == 10
+    assert trained["episodes"] == 30  # the default evaluation: 30 fixed seeds
     assert trained["mean_return"] >= 400, summary["eval"]
     assert summary["learner"]["ingest/seq_gaps"] == 0
     assert summary["learner"]["select/scores"] >= 10  # the config's checkpoint selection ran

@@ -1,0 +1,54 @@
+"""The run folder's layout, in one place: what `lanebus train` writes and every role and tool reads.
+
+    runs/<run>-<YYYYmmdd-HHMMSS>/
+        archive.mcap            every message of the run (the recorder)
+        checkpoint.safetensors  the learner's acting network (safetensors, never pickle)
+        config.json             the resolved config every role read
+        learner_summary.json    the learner's counters (the learner)
+        summary.json            the learner's counters and the evaluation (the launcher)
+        logs/<role>.log         each process's output
+
+    >>> folder = RunFolder("runs/local-20261214-120000")
+    >>> folder.checkpoint.name, folder.log("actor-0").as_posix()
+    ('checkpoint.safetensors', 'runs/local-20261214-120000/logs/actor-0.log')
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+__all__ = ["RunFolder", "ARCHIVE_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "SUMMARY_NAME"]
+
+ARCHIVE_NAME = "archive.mcap"
+CHECKPOINT_NAME = "checkpoint.safetensors"
+CONFIG_NAME = "config.json"
+LEARNER_SUMMARY_NAME = "learner_summary.json"
+SUMMARY_NAME = "summary.json"
+
+
+class RunFolder:
+    """Paths inside one run folder."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    @classmethod
+    def create(cls, out: str | Path, run: str) -> "RunFolder":
+        """``<out>/<run>-<timestamp>`` with its logs/ folder: a fresh folder per run, never an earlier one."""
+        base = Path(out) / f"{run}-{time.strftime('%Y%m%d-%H%M%S')}"
+        path, n = base, 1
+        while path.exists():
+            n += 1
+            path = Path(f"{base}-{n}")
+        (path / "logs").mkdir(parents=True)
+        return cls(path)
+
+    archive = property(lambda self: self.root / ARCHIVE_NAME)
+    checkpoint = property(lambda self: self.root / CHECKPOINT_NAME)
+    config = property(lambda self: self.root / CONFIG_NAME)
+    learner_summary = property(lambda self: self.root / LEARNER_SUMMARY_NAME)
+    summary = property(lambda self: self.root / SUMMARY_NAME)
+
+    def log(self, role: str) -> Path:
+        return self.root / "logs" / f"{role}.log"
