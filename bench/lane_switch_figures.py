@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import subprocess
 import sys
@@ -29,8 +30,12 @@ EXPERIMENTS = {
     "default": {algo: ["--algo", algo] for algo in ("dqn", "reinforce", "ppo", "hillclimb", "es")},
     "long": {
         "dqn-20k": ["--algo", "dqn", "--steps", "20000"],
+        "dqn-20k-g09": ["--algo", "dqn", "--steps", "20000", "--dqn.gamma", "0.9"],
         "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--env.observation", "occupancy"],
-        "ppo-30k": ["--algo", "ppo", "--steps", "30000"],
+        "dqn-40k": ["--config", "deploy/configs/lane_switch_dqn.toml"],
+        "ppo-50k": ["--algo", "ppo", "--steps", "50000"],
+        "ppo-50k-b": ["--algo", "ppo", "--steps", "50000", "--ppo.gamma", "0.9", "--ppo.entropy-coef", "0.01",
+                      "--ppo.lr", "3e-4"],
         "reinforce-30k": ["--algo", "reinforce", "--steps", "30000"],
         "es-20k": ["--algo", "es", "--steps", "20000"],
         "hillclimb-20k": ["--algo", "hillclimb", "--steps", "20000"],
@@ -38,25 +43,35 @@ EXPERIMENTS = {
 }
 
 
+def _versus(a: dict, b: dict) -> str:
+    diff = a["mean_return"] - b["mean_return"]
+    se = math.hypot(a["stderr_return"], b["stderr_return"])
+    verdict = "beats" if diff > 2 * se else ("below" if -diff > 2 * se else "ties")
+    return f"{diff:+.2f} ± {se:.2f} {verdict}"
+
+
 def row(name: str, summary: dict, wall: float | None) -> str:
     ev = {r["policy"]: r for r in summary["eval"]}
     trained = next(r for r in summary["eval"] if r["policy"].endswith("(greedy)"))
-    constants = [r for r in summary["eval"] if r["policy"].startswith("always-")]
-    best = max(constants, key=lambda r: r["mean_return"])
-    stay, expert = ev["always-stay"], ev["expert"]
-
-    def cell(r):
-        return f"{r['mean_return']:.2f} ± {r['stderr_return']:.2f}"
-
+    best = max((r for r in summary["eval"] if r["policy"].startswith("always-")), key=lambda r: r["mean_return"])
     steps = int(summary["learner"].get("learner/env_steps", 0))
-    took = f"{wall:.0f} s" if wall else f"{summary['train_seconds']:.0f} s (training)"
-    return (f"| {name} | {cell(trained)} | {trained['crash_rate']:.2f} | {trained['mean_speed']:.2f} | "
-            f"{trained['lane_changes']:.1f} | {cell(stay)} | {best['policy']} {cell(best)} | {cell(expert)} | "
-            f"{steps} | {took} |")
+    took = f"{wall:.0f} s" if wall else f"{summary['train_seconds']:.0f} s"
+    return (f"| {name} | {trained['mean_return']:.2f} ± {trained['stderr_return']:.2f} | "
+            f"{_versus(trained, best)} | {_versus(trained, ev['expert'])} | {trained['crash_rate']:.2f} | "
+            f"{trained['mean_speed']:.2f} | {trained['lane_changes']:.1f} | {steps} | {took} |")
 
 
-HEADER = ("| run | greedy return ± s.e. | crash rate | speed m/s | lane changes | always-stay | best constant | "
-          "expert | env steps | wall time |\n|---|---|---|---|---|---|---|---|---|---|")
+def references(summary: dict) -> str:
+    rows = ["| reference | return ± s.e. | crash rate | speed m/s | lane changes |", "|---|---|---|---|---|"]
+    for r in summary["eval"]:
+        if not r["policy"].endswith("(greedy)"):
+            rows.append(f"| {r['policy']} | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | "
+                        f"{r['crash_rate']:.2f} | {r['mean_speed']:.2f} | {r['lane_changes']:.1f} |")
+    return "\n".join(rows)
+
+
+HEADER = ("| run | greedy return ± s.e. | vs best constant | vs expert | crash rate | speed m/s | lane changes | "
+          "env steps | training time |\n|---|---|---|---|---|---|---|---|---|")
 
 
 def main() -> int:
@@ -80,7 +95,7 @@ def main() -> int:
             wall = time.monotonic() - start
             if res.returncode != 0:
                 print(f"{name} failed:\n{res.stderr[-3000:]}", file=sys.stderr)
-                rows.append(f"| {name} | failed | | | | | | | | {wall:.0f} s |")
+                rows.append(f"| {name} | failed | | | | | | | {wall:.0f} s |")
                 continue
         found = sorted(p for p in Path(args.out).glob(f"{name}-*/summary.json")
                        if re.fullmatch(rf"{re.escape(name)}-\d{{8}}-\d{{6}}", p.parent.name))
@@ -91,6 +106,8 @@ def main() -> int:
         rows.append(row(name, json.loads(found[-1].read_text()), wall))
         print(rows[-1], flush=True)
     print("\n".join(rows))
+    if run_dirs:
+        print("\nreferences on the same seeds:\n" + references(json.loads((run_dirs[-1] / "summary.json").read_text())))
     if args.png and run_dirs:
         plot_runs(run_dirs, args.png)
         print(f"curves: {args.png}")
