@@ -59,7 +59,7 @@ class LatestGeneration:
 def score(env, policy, seeds: list[int]) -> tuple[float, int, bool]:
     """Mean return of ``policy`` over one episode per reset seed, the steps taken, and whether any crashed."""
     played = [play_episode(env, policy, seed) for seed in seeds]
-    return float(np.mean([p[0] for p in played])), sum(p[1] for p in played), any(p[2] for p in played)
+    return float(np.mean([p.ret for p in played])), sum(p.length for p in played), any(p.crashed for p in played)
 
 
 def run_search_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:

@@ -170,3 +170,16 @@ def test_fitness_inbox_rejects_mismatched_scores_with_a_kind(key, msg, kind):
 def test_search_config_rejects_an_empty_population():
     with pytest.raises(ConfigError, match="population=0"):
         SearchConfig(population=0)
+
+
+def test_a_search_actor_scores_a_candidate_over_its_seeds():
+    from actors.evaluate import play_episode
+    from actors.policies import ConstantPolicy
+    from actors.search import score
+    from common.config import EnvConfig
+    from common.envs import make_env
+
+    env = make_env(EnvConfig(id="CartPole-v1"))
+    mean, steps, crashed = score(env, ConstantPolicy(0), [3, 4])
+    one, two = play_episode(env, ConstantPolicy(0), 3), play_episode(env, ConstantPolicy(0), 4)
+    assert mean == (one.ret + two.ret) / 2 and steps == one.length + two.length and crashed is False
