@@ -93,7 +93,7 @@ def main() -> int:
     print("| policy | mean return ± s.e. | crash rate | mean speed m/s | training wall time | env steps/s |")
     print("|---|---|---|---|---|---|")
     for name, r, wall in rows:
-        timing = f"{wall:.0f} s | {args.steps / wall:.0f}" if wall else "| "
+        timing = f"{wall:.0f} s | {args.steps / wall:.0f}" if wall else " | "
         print(f"| {name} | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
               f"{r['mean_speed']:.2f} | {timing} |")
     ratio = lb["train_seconds"] / sb3["train_seconds"]
