@@ -93,4 +93,5 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     assert controls == [wire.Control.FINISHED, wire.Control.STOP]
     assert '"steps": 3000' in read_metadata(archive)["config"]["json"]
     assert Path(summary["checkpoint"]).is_file()
-    assert [r["policy"] for r in summary["eval"]] == ["dqn (greedy)", "random"]
+    # an env without a "stay" action gets random and one constant policy per action as references
+    assert [r["policy"] for r in summary["eval"]] == ["dqn (greedy)", "random", "always-0", "always-1"]
