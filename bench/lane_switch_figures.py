@@ -31,6 +31,7 @@ EXPERIMENTS = {
     "long": {
         "dqn-20k": ["--algo", "dqn", "--steps", "20000"],
         "dqn-20k-g09": ["--algo", "dqn", "--steps", "20000", "--dqn.gamma", "0.9"],
+        "dqn-20k-double": ["--algo", "dqn", "--steps", "20000", "--dqn.double", "true"],
         "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--env.observation", "occupancy"],
         "dqn-40k": ["--config", "deploy/configs/lane_switch_dqn.toml"],
         "ppo-50k": ["--algo", "ppo", "--steps", "50000"],
