@@ -27,12 +27,12 @@ from tqdm import tqdm
 
 from actors.policies import ConstantPolicy, RandomPolicy, behaviour_policy
 from common.config import RunConfig
-from common.envs import LANE_SWITCH_ID, crashed, env_spec, make_env
+from common.envs import crashed, env_spec, make_env
 from common.options import from_dict, to_dict
 from common.weights import load_checkpoint
 
 __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy_from_checkpoint",
-           "reference_specs", "policy_by_name", "evaluate_run", "beats", "format_eval"]
+           "reference_specs", "policy_by_name", "evaluate_run", "compare", "beats", "format_eval"]
 
 
 EVAL_PROTOCOL = 1  # bump when how an episode is played or scored changes: it invalidates cached references
@@ -143,8 +143,8 @@ def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
     cfg_json, spec, seeds = job
     cfg = from_dict(RunConfig, json.loads(cfg_json))
     env = make_env(cfg.env)
-    policy = None if spec[0] == "random" else _policy(spec, env, cfg, 0)
-    out = [asdict(play_episode(env, policy or _policy(spec, env, cfg, s), s)) for s in seeds]
+    fixed = None if spec[0] == "random" else _policy(spec, env, cfg, 0)  # random is reseeded per episode
+    out = [asdict(play_episode(env, fixed or _policy(spec, env, cfg, s), s)) for s in seeds]
     env.close()
     return out
 
@@ -214,9 +214,15 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     return results
 
 
+def compare(a: EvalResult, b: EvalResult, z: float = 2.0) -> tuple[float, float, str]:
+    """(mean return difference a - b, its standard error, 'beats' / 'below' beyond ``z`` of them, else 'ties')."""
+    diff, se = a.mean_return - b.mean_return, math.hypot(a.stderr_return, b.stderr_return)
+    return diff, se, "beats" if diff > z * se else ("below" if -diff > z * se else "ties")
+
+
 def beats(a: EvalResult, b: EvalResult, z: float = 2.0) -> bool:
     """True when ``a``'s mean return is above ``b``'s by more than ``z`` standard errors of the difference."""
-    return a.mean_return - b.mean_return > z * math.hypot(a.stderr_return, b.stderr_return)
+    return compare(a, b, z)[2] == "beats"
 
 
 def format_eval(results: list[dict]) -> str:
@@ -238,8 +244,6 @@ def format_eval(results: list[dict]) -> str:
     for t in trained:
         for ref in ("always-stay", best_constant, "expert"):
             if ref in by_name:
-                a, b = EvalResult(**t), EvalResult(**by_name[ref])
-                diff, se = a.mean_return - b.mean_return, math.hypot(a.stderr_return, b.stderr_return)
-                verdict = "beats" if beats(a, b) else ("below" if -diff > 2 * se else "ties")
+                diff, se, verdict = compare(EvalResult(**t), EvalResult(**by_name[ref]))
                 rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} (s.e.) -> {verdict}")
     return "\n".join(dict.fromkeys(rows))  # a reference named twice prints once

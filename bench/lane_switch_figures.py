@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 import subprocess
 import sys
@@ -24,6 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learning_curves import plot_runs  # noqa: E402
+
+from actors.evaluate import EvalResult, compare  # noqa: E402
 
 # name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps)
 EXPERIMENTS = {
@@ -45,9 +46,7 @@ EXPERIMENTS = {
 
 
 def _versus(a: dict, b: dict) -> str:
-    diff = a["mean_return"] - b["mean_return"]
-    se = math.hypot(a["stderr_return"], b["stderr_return"])
-    verdict = "beats" if diff > 2 * se else ("below" if -diff > 2 * se else "ties")
+    diff, se, verdict = compare(EvalResult(**a), EvalResult(**b))
     return f"{diff:+.2f} ± {se:.2f} {verdict}"
 
 

@@ -47,7 +47,7 @@ def plot_runs(run_dirs: list[Path], out: Path, title: str = "lane switching: mea
         steps, returns, run = learner_curve(run_dir)
         ax.plot(steps, returns, label=run, linewidth=1.4)
         for r in json.loads((run_dir / "summary.json").read_text())["eval"]:
-            if r["policy"] in ("always-stay", "expert") or r["policy"].startswith("always-"):
+            if r["policy"] == "expert" or r["policy"].startswith("always-"):
                 refs.setdefault(r["policy"], r["mean_return"])
     best_constant = max((k for k in refs if k.startswith("always-")), key=refs.get, default=None)
     lines = [("expert", "expert", "--")]

@@ -15,11 +15,13 @@ from dataclasses import dataclass
 
 from common.options import ConfigError, option
 
-__all__ = ["ALGOS", "SEARCH_ALGOS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
+__all__ = ["ALGOS", "SEARCH_ALGOS", "DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
            "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig",
            "RunConfig", "auto_actor_count", "ConfigError"]
 
 ALGOS = ("dqn", "reinforce", "ppo", "hillclimb", "es")
+# mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
+DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
 SEARCH_ALGOS = ("hillclimb", "es")  # gradient-free: generations of seeds, not rollouts
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
@@ -45,7 +47,7 @@ class EnvConfig:
     base: str = option("highway-fast-v0", "lane switching: the highway-env scenario underneath",
                        choices=("highway-fast-v0", "highway-v0"))
     traffic_speeds: tuple[float, ...] = option(
-        (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0),
+        DEFAULT_TRAFFIC_SPEEDS,
         "mixed traffic: other cars' preferred speeds [m/s] as (weight, low, high) triples of a mixture of "
         "uniform bands")
     cars: int = option(30, "mixed traffic: how many other cars the road holds")

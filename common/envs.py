@@ -12,38 +12,31 @@ module registers it.
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 
 from common.config import EnvConfig
 
-__all__ = ["LANE_SWITCH_ID", "make_env", "lane_switch_kwargs", "env_spec", "stay_action", "crashed"]
+__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "crashed"]
 
 LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 
 
-def _make_lane_switch(base: str = "highway-fast-v0", render_mode=None, variant: str = "mixed",
-                      actions: str = "lateral", **options):
-    """The lane-switch env of one variant; ``options`` are :func:`common.lane_switch.lane_switch_config`'s."""
+def _make_lane_switch(render_mode=None, **options):
+    """The lane-switch env; ``options`` are :class:`EnvConfig` fields (``gym.make(LANE_SWITCH_ID, cars=20)``)."""
     from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
 
     from common.lane_switch import LaneSwitchEnv, LaneSwitchFastEnv, lane_switch_config
 
+    cfg = EnvConfig(**options)
     classes = {"highway-fast-v0": (LaneSwitchFastEnv, HighwayEnvFast), "highway-v0": (LaneSwitchEnv, HighwayEnv)}
-    if base not in classes:
-        raise ValueError(f"base={base!r} is not valid; choose one of {list(classes)}")
-    if actions not in ("lateral", "primitives"):
-        raise ValueError(f"actions={actions!r} is not valid; choose one of ['lateral', 'primitives']")
-    config = lane_switch_config(variant=variant, primitives=actions == "primitives", **options)
-    cls = classes[base][1] if variant == "stock" else classes[base][0]
-    return cls(config=config, render_mode=render_mode)
-
-
-def lane_switch_kwargs(cfg: EnvConfig) -> dict:
-    """The gymnasium.make kwargs of a lane-switch EnvConfig."""
-    return dict(observation=cfg.observation, vehicles=cfg.vehicles, base=cfg.base, variant=cfg.variant,
-                actions=cfg.actions, traffic_speeds=tuple(cfg.traffic_speeds), density=cfg.density, cars=cfg.cars, duration=cfg.duration,
-                set_speed=cfg.set_speed, crash_penalty=cfg.crash_penalty, lane_change_cost=cfg.lane_change_cost)
+    if cfg.base not in classes:
+        raise ValueError(f"base={cfg.base!r} is not valid; choose one of {list(classes)}")
+    lanebus_env, highway_env = classes[cfg.base]
+    return (highway_env if cfg.variant == "stock" else lanebus_env)(config=lane_switch_config(cfg),
+                                                                     render_mode=render_mode)
 
 
 if LANE_SWITCH_ID not in gym.registry:
@@ -53,7 +46,8 @@ if LANE_SWITCH_ID not in gym.registry:
 def make_env(cfg: EnvConfig, seed: int | None = None, render_mode=None) -> gym.Env:
     """The env a config names, reset once with ``seed``; ValueError naming the id if unknown."""
     if cfg.id == LANE_SWITCH_ID:
-        env = gym.make(cfg.id, render_mode=render_mode, **lane_switch_kwargs(cfg))
+        options = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "id"}
+        env = gym.make(cfg.id, render_mode=render_mode, **options)
     else:
         if cfg.id not in gym.registry:
             close = [k for k in gym.registry if cfg.id.lower().split("-")[0] in k.lower()][:5]

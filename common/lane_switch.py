@@ -19,7 +19,7 @@ ego: lanebus's task before mixed traffic), ``stock`` (highway-env's own ego
 without cruise control, stock traffic and reward, to set figures beside
 highway-env's published DQN recipe).
 
-    env = LaneSwitchFastEnv(config=lane_switch_config())
+    env = LaneSwitchFastEnv(config=lane_switch_config(EnvConfig(cars=20)))
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
+
 __all__ = ["CruiseControlVehicle", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
            "VARIANTS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
 
 VARIANTS = ("mixed", "uniform", "stock")
-# (weight, low, high) per band [m/s]: slow trucks, ordinary traffic, fast cars (IDM caps at the 30 m/s limit)
-DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
 # Lane-change motion primitives: the lateral time constant of the steering controller [s].
 # highway-env's own is 0.6 s; 'aggressive' moves over about twice as fast, 'slow' about half as fast.
 PRIMITIVES = {"LANE_LEFT_AGGRESSIVE": ("LANE_LEFT", 0.3), "LANE_LEFT": ("LANE_LEFT", 0.6),
@@ -209,27 +209,25 @@ def _observation(observation: str, vehicles: int) -> dict:
     raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
 
 
-def lane_switch_config(observation: str = "kinematics", vehicles: int = 5, variant: str = "mixed",
-                       primitives: bool = False, traffic_speeds=DEFAULT_TRAFFIC_SPEEDS, density: float = 0.6,
-                       cars: int = 30, duration: int = 40,
-                       set_speed: float = 30.0, crash_penalty: float = 5.0, lane_change_cost: float = 0.0) -> dict:
-    """The highway-env config of one lane-switch variant: 3 lanes, lateral meta-actions, K-car kinematics
-    or an occupancy grid. ``uniform`` and ``stock`` keep highway-env's traffic density and reward."""
-    if variant not in VARIANTS:
-        raise ValueError(f"variant={variant!r} is not valid; choose one of {list(VARIANTS)}")
-    if variant == "stock" and primitives:
-        raise ValueError("variant='stock' is highway-env's own ego car: it has no lane-change primitives")
-    mixed = variant == "mixed"
+def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
+    """The highway-env config of one lane-switch EnvConfig: 3 lanes, lateral meta-actions (or the
+    primitives), K-car kinematics or an occupancy grid. ``uniform`` and ``stock`` keep highway-env's
+    traffic and reward."""
+    if env.variant not in VARIANTS:
+        raise ValueError(f"variant={env.variant!r} is not valid; choose one of {list(VARIANTS)}")
+    if env.actions not in ("lateral", "primitives"):
+        raise ValueError(f"actions={env.actions!r} is not valid; choose one of ['lateral', 'primitives']")
+    mixed = env.variant == "mixed"
     return {
         "lanes_count": 3,
-        "observation": _observation(observation, vehicles),
+        "observation": _observation(env.observation, env.vehicles),
         "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True},
-        "variant": variant,
-        "primitives": primitives,
-        "traffic_speeds": tuple(traffic_speeds),
-        "vehicles_density": density if mixed else 1.0,
-        **({"vehicles_count": cars, "duration": duration} if mixed else {}),
-        "set_speed": set_speed if mixed else None,
-        "crash_penalty": crash_penalty,
-        "lane_change_cost": lane_change_cost,
+        "variant": env.variant,
+        "primitives": env.actions == "primitives",
+        "traffic_speeds": tuple(env.traffic_speeds),
+        "vehicles_density": env.density if mixed else 1.0,
+        **({"vehicles_count": env.cars, "duration": env.duration} if mixed else {}),
+        "set_speed": env.set_speed if mixed else None,
+        "crash_penalty": env.crash_penalty,
+        "lane_change_cost": env.lane_change_cost,
     }
