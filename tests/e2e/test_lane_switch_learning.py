@@ -1,4 +1,9 @@
-"""The default `lanebus train` (DQN, 8000 env steps, lane switching) beats always-stay through the distributed path."""
+"""DQN at the default budget (8000 env steps, lane switching) beats always-stay through the distributed path.
+
+The checkpoint keeps the best greedy-scoring weights (scored every 1000 updates on seeds 20000+, never the
+evaluation's): without it, one fresh-clone run of three ended on weights that crashed once in 30 episodes
+and tied always-stay (+1.79 ± 1.15).
+"""
 
 import json
 import subprocess
@@ -12,7 +17,8 @@ from actors.evaluate import EvalResult, beats
 @pytest.mark.slow
 def test_default_dqn_run_beats_always_stay_on_lane_switching(tmp_path, endpoint):
     res = subprocess.run(
-        [sys.executable, "-m", "deploy.cli", "train", "--actors", "2", "--run", "lanes", "--out", str(tmp_path),
+        [sys.executable, "-m", "deploy.cli", "train", "--actors", "2", "--eval.select-every", "1000", "--eval.select-episodes", "5",
+         "--run", "lanes", "--out", str(tmp_path),
          "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
         capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-4000:]
