@@ -2,7 +2,8 @@
 
 Receives weights (the learner's queryable at start, broadcasts after), waits
 on the learner's credit when it runs ahead, publishes rollouts and per-episode
-metrics, and exits on STOP/FINISHED or when the learner's liveliness goes.
+metrics, and exits on STOP/FINISHED or when the learner's or the launcher's
+liveliness goes. Gradient-free algorithms run :class:`actors.search.SearchActor`.
 
     run_actor(RunConfig(env=EnvConfig(id="CartPole-v1")), actor_id=0)
 """
@@ -15,15 +16,14 @@ import time
 
 from actors.actor import Actor, EpisodeStats
 from actors.exploration import epsilon_schedule
-from actors.lifecycle import stop_signal
-from actors.policies import behaviour_policy, unroll_for
+from actors.policies import behaviour_policy
+from actors.actor_role import ActorRole, fetch_weights
 from common import keys, wire
-from common.bus import Bus
-from common.config import SEARCH_ALGOS, RunConfig, auto_actor_count
+from common.algorithms import algorithm, unroll
+from common.config import RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
-from common.networks import set_single_thread
 
-__all__ = ["run_actor", "LatestWeights", "CreditGate"]
+__all__ = ["run_actor", "RolloutActor", "LatestWeights", "CreditGate"]
 
 log = logging.getLogger("lanebus.actor")
 
@@ -82,67 +82,67 @@ class CreditGate:
         self.waited_s += time.monotonic() - start
 
 
+class RolloutActor(ActorRole):
+    """Steps one env with the algorithm's behaviour policy and publishes its rollouts."""
+
+    def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
+        super().__init__(cfg, actor_id, weights_timeout)
+        self.weights, self.gate = LatestWeights(), CreditGate()
+        self.rollouts_published = self.episodes = 0
+
+    def setup(self) -> None:
+        cfg, n_actors = self.cfg, auto_actor_count(self.cfg.actors)
+        seed = cfg.seed + 1000 * (self.ident + 1)
+        self.env = make_env(cfg.env, seed=seed)
+        obs_shape, n_actions = env_spec(self.env)
+        self.policy = behaviour_policy(cfg, obs_shape, n_actions,
+                                       epsilon_schedule(self.ident, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
+
+    def declare(self) -> None:
+        run, bus = self.cfg.run, self.bus
+        bus.subscribe(keys.weights(run), "Weights", lambda _k, m: self.weights.offer(m))
+        bus.subscribe(keys.credit(run), "Credit", lambda _k, m: self.gate.offer(m))
+        self.rollout_pub = bus.publisher(keys.rollout(run, self.ident))
+
+    def metrics(self) -> dict[str, float]:
+        steps = self.actor.env_steps if hasattr(self, "actor") else 0
+        values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
+                  "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
+                  "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,
+                  "actor/weights_received": self.weights.received}
+        if hasattr(self.policy, "epsilon"):
+            values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
+        return values
+
+    def _send(self, msg) -> None:
+        self.gate.sent(int(msg.rewards.shape[0]))
+        self.rollout_pub.put(wire.encode(msg))
+        self.rollouts_published += 1
+
+    def _on_episode(self, ep: EpisodeStats) -> None:
+        self.episodes += 1
+        self.publish_metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
+                              "charts/crashed": float(ep.crashed)})
+
+    def loop(self) -> None:
+        if self.weights.latest() is None:  # a late joiner asks the learner's queryable
+            first = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout)
+            if first is not None:
+                self.weights.offer(first)
+        self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
+                           unroll=unroll(self.cfg), on_episode=self._on_episode)
+        while not self.stop.is_set():
+            if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
+                self.gate.wait(self.stop)
+                if self.stop.is_set():
+                    break
+            self.actor.step()
+
+
 def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:
     """Act until told to stop; returns the final counters (also published as metrics)."""
-    if cfg.algo in SEARCH_ALGOS:  # gradient-free search: seeds in, returns out, no rollouts
-        from actors.search import run_search_actor
+    if algorithm(cfg.algo).search:  # gradient-free search: seeds in, returns out, no rollouts
+        from actors.search import SearchActor
 
-        return run_search_actor(cfg, actor_id, weights_timeout)
-    set_single_thread()
-    n_actors = auto_actor_count(cfg.actors)
-    seed = cfg.seed + 1000 * (actor_id + 1)
-    env = make_env(cfg.env, seed=seed)
-    obs_shape, n_actions = env_spec(env)
-    policy = behaviour_policy(cfg, obs_shape, n_actions,
-                              epsilon_schedule(actor_id, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
-    weights, gate = LatestWeights(), CreditGate()
-
-    with Bus(cfg.bus, cfg.run, "actor", actor_id) as bus:
-        stop = stop_signal(bus, cfg.run, actor_id)
-        bus.subscribe(keys.weights(cfg.run), "Weights", lambda _k, m: weights.offer(m))
-        bus.subscribe(keys.credit(cfg.run), "Credit", lambda _k, m: gate.offer(m))
-        rollout_pub = bus.publisher(keys.rollout(cfg.run, actor_id))
-        metrics_pub = bus.publisher(keys.metrics(cfg.run, "actor", actor_id))
-        counters = {"actor/rollouts_published": 0, "actor/episodes": 0}
-
-        deadline = time.monotonic() + weights_timeout
-        while weights.latest() is None and not stop.is_set():  # a late joiner asks the learner's queryable
-            answer = bus.query(keys.weights(cfg.run), "Weights", timeout=1.0)
-            if answer is not None:
-                weights.offer(answer)
-            elif time.monotonic() > deadline:
-                raise TimeoutError(f"actor {actor_id}: no weights from the learner on "
-                                   f"{keys.weights(cfg.run)} within {weights_timeout:.0f} s")
-
-        start = time.monotonic()
-
-        def metrics(extra: dict) -> None:
-            elapsed = max(time.monotonic() - start, 1e-9)
-            values = {**counters, **extra, "actor/env_steps": actor.env_steps,
-                      "actor/steps_per_s": actor.env_steps / elapsed, "policy/version": policy.version,
-                      **({"actor/epsilon": float(policy.epsilon(policy.steps))} if hasattr(policy, "epsilon") else {}),
-                      "actor/credit_wait_s": gate.waited_s,
-                      "actor/weights_received": weights.received, "bus/dropped": bus.drops.total}
-            metrics_pub.put(wire.encode(wire.Metrics(role="actor", id=actor_id, wall_time=time.time(),
-                                                     values=values)))
-
-        def send(msg):
-            gate.sent(int(msg.rewards.shape[0]))
-            rollout_pub.put(wire.encode(msg))
-            counters["actor/rollouts_published"] += 1
-
-        def on_episode(ep: EpisodeStats):
-            counters["actor/episodes"] += 1
-            metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
-                     "charts/crashed": float(ep.crashed)})
-
-        actor = Actor(env, policy, send, weights, actor_id=actor_id, unroll=unroll_for(cfg), on_episode=on_episode)
-        while not stop.is_set():
-            if actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
-                gate.wait(stop)
-                if stop.is_set():
-                    break
-            actor.step()
-        metrics({"actor/final": 1.0})
-        env.close()
-        return {**counters, "actor/env_steps": actor.env_steps}
+        return SearchActor(cfg, actor_id, weights_timeout).run()
+    return RolloutActor(cfg, actor_id, weights_timeout).run()

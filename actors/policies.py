@@ -13,11 +13,11 @@ import numpy as np
 import torch
 
 from actors.exploration import Constant
-from common.networks import hidden_sizes, policy_network, q_network
+from common.algorithms import algorithm, hidden_sizes
+from common.networks import policy_network, q_network
 from common.weights import load_into
 
-__all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy",
-           "unroll_for"]
+__all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy"]
 
 
 class EpsilonGreedyPolicy:
@@ -95,19 +95,13 @@ class RandomPolicy:
 
 
 def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed: int = 0, greedy: bool = False):
-    """The acting policy of ``cfg.algo`` (weights arrive later through ``load``).
+    """The acting policy of ``cfg.algo`` (its registry entry's ``acting``; weights arrive later through ``load``).
 
-    ``greedy``: the evaluation form (DQN: epsilon 0; softmax policies: argmax).
+    ``greedy``: the evaluation form (epsilon-greedy: epsilon 0; softmax: argmax).
     """
-    hidden = hidden_sizes(cfg)
-    if cfg.algo == "dqn":
+    hidden, acting = hidden_sizes(cfg), algorithm(cfg.algo).acting
+    if acting == "epsilon-greedy":
         return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, hidden), n_actions,
                                    Constant(0.0) if greedy else epsilon, seed)
-    # gradient-free search evaluates deterministic policies, as Salimans et al. do
-    return SoftmaxPolicy(policy_network(obs_shape, n_actions, hidden), seed,
-                         greedy=greedy or cfg.algo in ("hillclimb", "es"))
-
-
-def unroll_for(cfg) -> int:
-    """Transitions per rollout message: short pieces for DQN, the on-policy setting otherwise."""
-    return cfg.dqn.unroll if cfg.algo == "dqn" else cfg.onpolicy.unroll
+    # 'argmax': gradient-free search evaluates deterministic policies, as Salimans et al. do
+    return SoftmaxPolicy(policy_network(obs_shape, n_actions, hidden), seed, greedy=greedy or acting == "argmax")

@@ -7,7 +7,7 @@ generation's coefficients, so theta_{g+1} is rebuilt locally from seeds
 full theta again. Every candidate of a generation plays the same env seeds
 (common random numbers), and each score goes out as one Fitness message.
 
-    run_search_actor(RunConfig(algo="es", env=EnvConfig(id="CartPole-v1")), actor_id=0)
+    SearchActor(RunConfig(algo="es", env=EnvConfig(id="CartPole-v1")), actor_id=0).run()
 """
 
 from __future__ import annotations
@@ -19,15 +19,13 @@ import time
 import numpy as np
 
 from actors.evaluate import play_episode
-from actors.lifecycle import stop_signal
 from actors.policies import behaviour_policy
+from actors.actor_role import ActorRole, fetch_weights
 from common import keys, perturbation, wire
-from common.bus import Bus
 from common.config import RunConfig
 from common.envs import env_spec, make_env
-from common.networks import set_single_thread
 
-__all__ = ["run_search_actor", "LatestGeneration", "score"]
+__all__ = ["SearchActor", "LatestGeneration", "score"]
 
 log = logging.getLogger("lanebus.actor")
 
@@ -62,93 +60,96 @@ def score(env, policy, seeds: list[int]) -> tuple[float, int, bool]:
     return float(np.mean([p.ret for p in played])), sum(p.length for p in played), any(p.crashed for p in played)
 
 
-def run_search_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:
-    """Score candidates until STOP/FINISHED or the learner leaves; returns the final counters."""
-    set_single_thread()
-    env = make_env(cfg.env, seed=cfg.seed + 1000 * (actor_id + 1))
-    obs_shape, n_actions = env_spec(env)
-    policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + actor_id, greedy=True)
-    generations = LatestGeneration()
-    counters = {"actor/fitness_published": 0, "actor/episodes": 0, "actor/env_steps": 0, "actor/generations": 0,
-                "actor/skipped_generations": 0, "actor/weights_queries": 0}
-    state = {"theta": None, "version": -1}
+class SearchActor(ActorRole):
+    """Scores its share of each generation's candidates and publishes one Fitness per candidate."""
 
-    with Bus(cfg.bus, cfg.run, "actor", actor_id) as bus:
-        stop = stop_signal(bus, cfg.run, actor_id)
-        bus.subscribe(keys.generation(cfg.run), "Generation", lambda _k, m: generations.offer(m))
-        fitness_pub = bus.publisher(keys.fitness(cfg.run, actor_id))
-        metrics_pub = bus.publisher(keys.metrics(cfg.run, "actor", actor_id))
+    def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
+        super().__init__(cfg, actor_id, weights_timeout)
+        self.generations = LatestGeneration()
+        self.theta = None
+        self.version = -1  # the generation theta belongs to
+        self.seq = 0
+        self.fitness_published = self.episodes = self.env_steps = self.generations_done = 0
+        self.skipped_generations = self.weights_queries = 0
 
-        def fetch_theta() -> bool:
-            """The learner's current theta from its queryable; False if it did not answer."""
-            counters["actor/weights_queries"] += 1
-            answer = bus.query(keys.weights(cfg.run), "Weights", timeout=1.0)
-            if answer is None:
-                return False
-            policy.load(answer)  # checks names and shapes against our network
-            state["theta"], state["version"] = perturbation.flatten(policy.net), int(answer.version)
-            return True
+    def setup(self) -> None:
+        cfg = self.cfg
+        self.env = make_env(cfg.env, seed=cfg.seed + 1000 * (self.ident + 1))
+        obs_shape, n_actions = env_spec(self.env)
+        self.policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + self.ident, greedy=True)
 
-        def follow(gen) -> bool:
-            """Bring theta to ``gen.generation``: from seeds if we hold the one before, else by asking."""
-            g = int(gen.generation)
-            if state["version"] == g - 1:
-                state["theta"] = perturbation.advance(state["theta"], gen.prev_base_seed, gen.prev_coefficients,
-                                                      gen.prev_decay)
-                state["version"] = g
-            elif state["version"] != g:
-                fetch_theta()
-                if state["version"] == g - 1:  # the learner had not moved on yet
-                    return follow(gen)
-            return state["version"] == g
+    def declare(self) -> None:
+        run, bus = self.cfg.run, self.bus
+        bus.subscribe(keys.generation(run), "Generation", lambda _k, m: self.generations.offer(m))
+        self.fitness_pub = bus.publisher(keys.fitness(run, self.ident))
 
-        deadline = time.monotonic() + weights_timeout
-        while not stop.is_set() and not fetch_theta():  # a late joiner asks the learner's queryable
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"actor {actor_id}: no weights from the learner on "
-                                   f"{keys.weights(cfg.run)} within {weights_timeout:.0f} s")
-            stop.wait(0.2)  # no queryable yet: the query returns at once, so do not spin
-        answer = bus.query(keys.generation(cfg.run), "Generation", timeout=1.0)
+    def metrics(self) -> dict[str, float]:
+        return {"actor/fitness_published": self.fitness_published, "actor/episodes": self.episodes,
+                "actor/env_steps": self.env_steps, "actor/generations": self.generations_done,
+                "actor/skipped_generations": self.skipped_generations, "actor/weights_queries": self.weights_queries,
+                "actor/steps_per_s": self.env_steps / self.elapsed, "policy/version": self.version}
+
+    def _fetch_theta(self, within: float, required: bool) -> bool:
+        """The learner's current theta from its queryable; False if it did not answer."""
+        self.weights_queries += 1
+        answer = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, within, required=required)
+        if answer is None:
+            return False
+        self.policy.load(answer)  # checks names and shapes against our network
+        self.theta, self.version = perturbation.flatten(self.policy.net), int(answer.version)
+        return True
+
+    def _follow(self, gen) -> bool:
+        """Bring theta to ``gen.generation``: from seeds if we hold the one before, else by asking."""
+        g = int(gen.generation)
+        if self.version == g - 1:
+            self.theta = perturbation.advance(self.theta, gen.prev_base_seed, gen.prev_coefficients, gen.prev_decay)
+            self.version = g
+        elif self.version != g:
+            self._fetch_theta(within=1.0, required=False)
+            if self.version == g - 1:  # the learner had not moved on yet
+                return self._follow(gen)
+        return self.version == g
+
+    def _play(self, gen) -> list[float]:
+        """Score this actor's candidates of ``gen``; stops early when the learner moves on."""
+        done = int(gen.generation)
+        seeds = perturbation.env_seeds(self.cfg.seed, done, gen.episodes_per_candidate)
+        mine, returns = perturbation.assigned(gen, self.ident), []
+        if not mine and self.ident >= gen.actors and not self.generations_done:
+            log.warning("actor %d: the learner shares generations among actors 0..%d only; this one idles",
+                        self.ident, gen.actors - 1)
+        for k, sign in mine:
+            if self.stop.is_set() or self.generations.newest() > done:  # the learner moved on: stale scores
+                break
+            perturbation.load_flat(self.policy.net, perturbation.candidate(self.theta, gen.base_seed + k, sign,
+                                                                           gen.sigma))
+            ret, steps, any_crash = score(self.env, self.policy, seeds)
+            self.fitness_pub.put(wire.encode(wire.Fitness(
+                actor_id=self.ident, generation=done, perturbation=k, sign=sign, episode_return=ret,
+                env_steps=steps, seq=self.seq, wall_time=time.time(), crashed=any_crash)))
+            self.seq += 1
+            returns.append(ret)
+            self.fitness_published += 1
+            self.episodes += len(seeds)
+            self.env_steps += steps
+        return returns
+
+    def loop(self) -> None:
+        if not self._fetch_theta(self.weights_timeout, required=True):  # stopped while waiting
+            return
+        answer = self.bus.query(keys.generation(self.cfg.run), "Generation", timeout=1.0)
         if answer is not None:
-            generations.offer(answer)
-        start, seq, done = time.monotonic(), 0, -1
-
-        def metrics(extra: dict) -> None:
-            elapsed = max(time.monotonic() - start, 1e-9)
-            values = {**counters, **extra, "actor/steps_per_s": counters["actor/env_steps"] / elapsed,
-                      "policy/version": state["version"], "bus/dropped": bus.drops.total}
-            metrics_pub.put(wire.encode(wire.Metrics(role="actor", id=actor_id, wall_time=time.time(),
-                                                     values=values)))
-
-        while not stop.is_set():
-            gen = generations.wait_newer(done, timeout=0.1)
+            self.generations.offer(answer)
+        done = -1
+        while not self.stop.is_set():
+            gen = self.generations.wait_newer(done, timeout=0.1)
             if gen is None:
                 continue
             done = int(gen.generation)
-            if not follow(gen):  # we are ahead of this announcement (or the learner is unreachable): skip it
-                counters["actor/skipped_generations"] += 1
+            if not self._follow(gen):  # we are ahead of this announcement (or the learner is unreachable): skip
+                self.skipped_generations += 1
                 continue
-            seeds = perturbation.env_seeds(cfg.seed, done, gen.episodes_per_candidate)
-            mine, returns = perturbation.assigned(gen, actor_id), []
-            if not mine and actor_id >= gen.actors and not counters["actor/generations"]:
-                log.warning("actor %d: the learner shares generations among actors 0..%d only; this one idles",
-                            actor_id, gen.actors - 1)
-            for k, sign in mine:
-                if stop.is_set() or generations.newest() > done:  # the learner moved on: these scores are stale
-                    break
-                perturbation.load_flat(policy.net, perturbation.candidate(
-                    state["theta"], gen.base_seed + k, sign, gen.sigma))
-                ret, steps, any_crash = score(env, policy, seeds)
-                fitness_pub.put(wire.encode(wire.Fitness(
-                    actor_id=actor_id, generation=done, perturbation=k, sign=sign, episode_return=ret,
-                    env_steps=steps, seq=seq, wall_time=time.time(), crashed=any_crash)))
-                seq += 1
-                returns.append(ret)
-                counters["actor/fitness_published"] += 1
-                counters["actor/episodes"] += len(seeds)
-                counters["actor/env_steps"] += steps
-            counters["actor/generations"] += 1
-            metrics({"charts/episodic_return": float(np.mean(returns))} if returns else {})
-        metrics({"actor/final": 1.0})
-        env.close()
-        return dict(counters)
+            returns = self._play(gen)
+            self.generations_done += 1
+            self.publish_metrics({"charts/episodic_return": float(np.mean(returns))} if returns else {})

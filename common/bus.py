@@ -26,17 +26,10 @@ from common import keys
 from common.config import BusConfig
 from common.wire import WireError, decode, encode
 
-__all__ = ["Bus", "BusError", "DropCounter", "zenoh_config", "stop_because"]
+__all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
 
 log = logging.getLogger("lanebus.bus")
 zenoh.init_log_from_env_or("error")
-
-
-def stop_because(stop: threading.Event, why: str) -> None:
-    """Log why a role stops, once, and set its stop event."""
-    if not stop.is_set():
-        log.warning(why)
-    stop.set()
 
 
 class BusError(RuntimeError):

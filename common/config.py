@@ -13,16 +13,15 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from common.algorithms import ALGORITHMS, algo_help
 from common.options import ConfigError, option
 
-__all__ = ["ALGOS", "SEARCH_ALGOS", "DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
+__all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
            "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig",
            "RunConfig", "auto_actor_count", "ConfigError"]
 
-ALGOS = ("dqn", "reinforce", "ppo", "hillclimb", "es")
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
 DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
-SEARCH_ALGOS = ("hillclimb", "es")  # gradient-free: generations of seeds, not rollouts
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
 
@@ -86,6 +85,8 @@ class DQNConfig:
     updates_per_step: float = option(1.0, "SGD updates per env step inserted (the samples-per-insert knob)")
     target_update_interval: int = option(50, "updates between target-network refreshes (tau=1: hard copy)")
     tau: float = option(1.0, "target refresh: theta_old <- tau*theta + (1-tau)*theta_old")
+    n_step: int = option(1, "n-step returns: each target sums up to n rewards of its piece and bootstraps "
+                            "from gamma^k * Q(x_{t+k}) (1: the seed's one-step target)")
     double: bool = option(False, "Double DQN: the online net picks a', the target net scores it")
     loss: str = option("huber", "TD loss", choices=("huber", "mse"))
     max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)")
@@ -186,7 +187,7 @@ class EvalConfig:
 @dataclass(frozen=True)
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
-    algo: str = option("dqn", "learning algorithm", choices=ALGOS)
+    algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
     steps: int = option(8000, "env-step budget of the whole run (all actors together)")
     actors: int = option(0, "actor processes (0: one per core; the resolved number is written to config.json)")
     seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)")

@@ -12,7 +12,7 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["mlp", "q_network", "policy_network", "value_network", "hidden_sizes", "set_single_thread"]
+__all__ = ["mlp", "q_network", "policy_network", "value_network", "set_single_thread"]
 
 
 def set_single_thread() -> None:
@@ -49,11 +49,3 @@ def value_network(obs_shape: tuple[int, ...], hidden: tuple[int, ...]) -> nn.Seq
     """V(x; phi), the learner's baseline; it never crosses the bus."""
     return mlp(obs_shape, 1, hidden)
 
-
-def hidden_sizes(cfg) -> tuple[int, ...]:
-    """The hidden sizes of the acting network for ``cfg.algo`` (one place decides)."""
-    section = {"dqn": cfg.dqn, "reinforce": cfg.reinforce, "ppo": cfg.ppo, "hillclimb": cfg.search,
-               "es": cfg.search}.get(cfg.algo)
-    if section is None:
-        raise ValueError(f"algo={cfg.algo!r} is not valid; choose one of ['dqn', 'reinforce', 'ppo', 'hillclimb', 'es']")
-    return section.hidden

@@ -7,8 +7,10 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -87,10 +89,13 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
 
 
 def _sigterm_as_interrupt() -> None:
+    """SIGTERM ends a role the way Ctrl-C does (it finishes its files); SIGUSR1 writes every
+    thread's stack to its log, for a role that seems stuck (`kill -USR1 <pid>`)."""
     def handler(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, handler)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,5 +161,24 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _main_as_role_process() -> None:
+    """``python -m deploy.cli ROLE`` (how the launcher starts roles): the process ends when the role
+    returns, even if a thread Zenoh started for a callback is still waiting (a close cut short by
+    SIGTERM leaves some behind, and the interpreter would wait for them forever)."""
+    try:
+        code = main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _main_as_role_process()

@@ -1,20 +1,24 @@
-"""The interface every learning algorithm offers the learner loop, and the registry of them.
+"""The interface every rollout algorithm's update logic (its *trainer*) offers the learner role.
 
     trainer = make_trainer(cfg, obs_shape, n_actions)
     trainer.observe(rollout_msg, arrays)   # for each checked Rollout
     trainer.train(max_updates=64)          # the updates that are due, a bounded chunk at a time
     trainer.version                        # bumps when new weights should be broadcast
+
+Which class is ``cfg.algo``'s trainer is written once, in common/algorithms.py.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import Protocol
 
 import torch
 
+from common.algorithms import algorithm
 from common.config import RunConfig
 
-__all__ = ["Trainer", "make_trainer"]
+__all__ = ["Trainer", "make_trainer", "load_entry"]
 
 
 class Trainer(Protocol):
@@ -22,6 +26,8 @@ class Trainer(Protocol):
     version: int
     updates: int
 
+    @classmethod
+    def from_run(cls, cfg: RunConfig, obs_shape: tuple[int, ...], n_actions: int) -> "Trainer": ...
     def observe(self, msg, arrays: dict) -> None: ...
     def train(self, max_updates: int = 64) -> int: ...
     def insert_limit(self) -> int: ...
@@ -31,18 +37,15 @@ class Trainer(Protocol):
     def metrics(self) -> dict[str, float]: ...
 
 
+def load_entry(path: str):
+    """The class a registry entry names as 'module:Class'."""
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
 def make_trainer(cfg: RunConfig, obs_shape: tuple[int, ...], n_actions: int) -> Trainer:
-    if cfg.algo == "dqn":
-        from learner.dqn import DQNTrainer
-
-        return DQNTrainer(obs_shape, n_actions, cfg.dqn, seed=cfg.seed, total_steps=cfg.steps)
-    if cfg.algo == "reinforce":
-        from learner.reinforce import ReinforceTrainer
-
-        return ReinforceTrainer(obs_shape, n_actions, cfg.reinforce, cfg.onpolicy, seed=cfg.seed)
-    if cfg.algo == "ppo":
-        from learner.ppo import PPOTrainer
-
-        return PPOTrainer(obs_shape, n_actions, cfg.ppo, cfg.onpolicy, seed=cfg.seed)
-    raise ValueError(f"algo={cfg.algo!r} has no rollout trainer; choose one of ['dqn', 'reinforce', 'ppo'] "
-                     f"(hill-climbing and ES run learner.search)")
+    alg = algorithm(cfg.algo)
+    if alg.search:
+        raise ValueError(f"algo={cfg.algo!r} is gradient-free: it runs learner.search's SearchLearner, "
+                         "not a rollout trainer")
+    return load_entry(alg.trainer).from_run(cfg, obs_shape, n_actions)

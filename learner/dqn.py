@@ -1,9 +1,11 @@
 """DQN (Mnih et al. 2015): TD targets from a target network theta_old, mini-batch SGD on the TD loss.
 
-The losses are pure functions of tensors; :class:`DQNLearner` only schedules them.
+The losses are pure functions of tensors; :class:`QNetworks` holds theta, theta_old and
+Adam and takes one SGD step; :class:`DQNTrainer` (the learner's Trainer) feeds it from replay.
 
     target(x, a, x') = r + gamma * max_a' Q(x', a'; theta_old) * (1 - terminated)
     Double DQN:        r + gamma * Q(x', argmax_a' Q(x', a'; theta); theta_old) * (1 - terminated)
+    n-step:            r is R_t = sum_{i<k} gamma^i r_{t+i}, x' is x_{t+k}, gamma is gamma^k (per sample)
 
     >>> td_target(torch.tensor([1.0, 1.0]), torch.tensor([[2.0, 3.0], [5.0, 4.0]]),
     ...           torch.tensor([False, True]), gamma=0.5)
@@ -22,11 +24,11 @@ from common.config import DQNConfig
 from common.networks import q_network
 from learner.replay import Batch, ReplayBuffer
 
-__all__ = ["td_target", "td_loss", "DQNLearner", "DQNTrainer", "updates_due", "insert_limit"]
+__all__ = ["td_target", "td_loss", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
 
-def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor, gamma: float,
-              next_q_online: torch.Tensor | None = None) -> torch.Tensor:
+def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor,
+              gamma: float | torch.Tensor, next_q_online: torch.Tensor | None = None) -> torch.Tensor:
     """r + gamma * Q_old(x', a*) masked at terminal states; a* = argmax of the target net's Q,
     or of ``next_q_online`` (Double DQN). Truncation is not termination: pass terminated only."""
     if next_q_online is None:
@@ -46,8 +48,8 @@ def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: 
     raise ValueError(f"loss={kind!r} is not valid; choose one of ['huber', 'mse']")
 
 
-class DQNLearner:
-    """Online and target Q-networks, Adam, and one SGD step per :meth:`update`."""
+class QNetworks:
+    """The online and target Q-networks and their optimizer; one SGD step per :meth:`update`."""
 
     def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
                  total_updates: int = 0):
@@ -65,10 +67,11 @@ class DQNLearner:
         rewards = torch.from_numpy(batch.rewards)
         terminated = torch.from_numpy(batch.terminated)
         actions = torch.from_numpy(batch.actions)
+        discounts = torch.from_numpy(batch.discounts)
         with torch.no_grad():
             next_q_target = self.q_target(next_obs)
             next_q_online = self.q(next_obs) if self.cfg.double else None
-            target = td_target(rewards, next_q_target, terminated, self.cfg.gamma, next_q_online)
+            target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
         q = self.q(obs)
         loss = td_loss(q, actions, target, self.cfg.loss)
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
@@ -119,11 +122,15 @@ class DQNTrainer:
 
     algo = "dqn"
 
+    @classmethod
+    def from_run(cls, cfg, obs_shape: tuple[int, ...], n_actions: int) -> "DQNTrainer":
+        return cls(obs_shape, n_actions, cfg.dqn, seed=cfg.seed, total_steps=cfg.steps)
+
     def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
                  total_steps: int = 0):
         self.cfg = cfg
-        self.learner = DQNLearner(obs_shape, n_actions, cfg, seed, total_updates=updates_due(total_steps, cfg))
-        self.replay = ReplayBuffer(cfg.buffer_size, obs_shape)
+        self.nets = QNetworks(obs_shape, n_actions, cfg, seed, total_updates=updates_due(total_steps, cfg))
+        self.replay = ReplayBuffer(cfg.buffer_size, obs_shape, cfg.n_step, cfg.gamma)
         self.rng = np.random.default_rng(seed)
         self.version = 0
         self.last: dict[str, float] = {}
@@ -133,29 +140,29 @@ class DQNTrainer:
 
     def train(self, max_updates: int = 64) -> int:
         """Do up to ``max_updates`` of the updates that are due; returns how many were done."""
-        due = updates_due(self.replay.inserted, self.cfg) - self.learner.updates
+        due = updates_due(self.replay.inserted, self.cfg) - self.nets.updates
         done = 0
         while done < min(due, max_updates):
-            self.last = self.learner.update(self.replay.sample(self.cfg.batch_size, self.rng))
+            self.last = self.nets.update(self.replay.sample(self.cfg.batch_size, self.rng))
             done += 1
-            if self.learner.updates % self.cfg.weights_every == 0:
+            if self.nets.updates % self.cfg.weights_every == 0:
                 self.version += 1
         return done
 
     @property
     def updates(self) -> int:
-        return self.learner.updates
+        return self.nets.updates
 
     def insert_limit(self) -> int:
-        return insert_limit(self.learner.updates, self.cfg)
+        return insert_limit(self.nets.updates, self.cfg)
 
     @property
     def network(self) -> torch.nn.Module:
         """The acting network (what actors receive and the checkpoint holds)."""
-        return self.learner.q
+        return self.nets.q
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return self.learner.state_dict()
+        return self.nets.state_dict()
 
     def metrics(self) -> dict[str, float]:
         return {**self.last, "replay/size": float(len(self.replay))}

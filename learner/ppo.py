@@ -36,6 +36,10 @@ class PPOTrainer(OnPolicyTrainer):
 
     algo = "ppo"
 
+    @classmethod
+    def from_run(cls, cfg, obs_shape, n_actions: int) -> "PPOTrainer":
+        return cls(obs_shape, n_actions, cfg.ppo, cfg.onpolicy, seed=cfg.seed)
+
     def __init__(self, obs_shape, n_actions: int, cfg: PPOConfig, onpolicy: OnPolicyConfig, seed: int = 0):
         super().__init__(obs_shape, n_actions, cfg.hidden, onpolicy, seed)
         self.cfg = cfg

@@ -39,6 +39,10 @@ class ReinforceTrainer(OnPolicyTrainer):
 
     algo = "reinforce"
 
+    @classmethod
+    def from_run(cls, cfg, obs_shape, n_actions: int) -> "ReinforceTrainer":
+        return cls(obs_shape, n_actions, cfg.reinforce, cfg.onpolicy, seed=cfg.seed)
+
     def __init__(self, obs_shape, n_actions: int, cfg: ReinforceConfig, onpolicy: OnPolicyConfig, seed: int = 0):
         super().__init__(obs_shape, n_actions, cfg.hidden, onpolicy, seed)
         self.cfg = cfg

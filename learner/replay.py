@@ -1,4 +1,8 @@
-"""A uniform experience-replay buffer of (x, a, r, x', terminated) transitions.
+"""A uniform experience-replay buffer of n-step transitions (x_t, a_t, R_t, x_{t+k}, terminated, gamma^k).
+
+With ``n_step`` n, each stored transition sums k = min(n, steps left in its piece)
+discounted rewards, R_t = sum_{i<k} gamma^i r_{t+i}, and bootstraps from x_{t+k}
+with discount gamma^k (n = 1: the one-step transitions of the seed's DQN).
 
     >>> buf = ReplayBuffer(3, (2,))
     >>> buf.add_rollout(np.zeros((5, 2), np.float32), np.arange(4), np.ones(4, np.float32), terminated=True)
@@ -22,20 +26,22 @@ class Batch:
     rewards: np.ndarray
     next_obs: np.ndarray
     terminated: np.ndarray
+    discounts: np.ndarray  # gamma^k of each transition's bootstrap term
 
 
 class ReplayBuffer:
     """A ring of ``capacity`` transitions; the newest overwrite the oldest."""
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...]):
-        if capacity < 1:
-            raise ValueError(f"replay capacity must be at least 1, got {capacity}")
-        self.capacity = capacity
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], n_step: int = 1, gamma: float = 1.0):
+        if capacity < 1 or n_step < 1:
+            raise ValueError(f"replay capacity ({capacity}) and n_step ({n_step}) must be at least 1")
+        self.capacity, self.n_step, self.gamma = capacity, n_step, gamma
         self.obs = np.zeros((capacity, *obs_shape), np.float32)
         self.next_obs = np.zeros((capacity, *obs_shape), np.float32)
         self.actions = np.zeros(capacity, np.int64)
         self.rewards = np.zeros(capacity, np.float32)
         self.terminated = np.zeros(capacity, bool)
+        self.discounts = np.zeros(capacity, np.float32)
         self.inserted = 0  # transitions ever added
 
     def __len__(self) -> int:
@@ -48,14 +54,19 @@ class ReplayBuffer:
         A truncated piece is not terminal: its last x' is still bootstrapped from.
         """
         t = len(actions)
+        ahead = np.minimum(np.arange(t) + self.n_step, t)  # t + k: where each transition bootstraps
+        returns = np.zeros(t, np.float64)
+        for i in range(self.n_step):  # R_t = sum_{i<k} gamma^i r_{t+i}
+            src = np.arange(t) + i
+            ok = src < ahead
+            returns[ok] += self.gamma ** i * rewards[src[ok]]
         idx = (self.inserted + np.arange(t)) % self.capacity
         self.obs[idx] = observations[:-1]
-        self.next_obs[idx] = observations[1:]
+        self.next_obs[idx] = observations[ahead]
         self.actions[idx] = actions
-        self.rewards[idx] = rewards
-        self.terminated[idx] = False
-        if terminated:
-            self.terminated[idx[-1]] = True
+        self.rewards[idx] = returns
+        self.discounts[idx] = self.gamma ** (ahead - np.arange(t))
+        self.terminated[idx] = bool(terminated) & (ahead == t)
         self.inserted += t
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
@@ -63,4 +74,5 @@ class ReplayBuffer:
         if len(self) == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, len(self), size=batch_size)
-        return Batch(self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx])
+        return Batch(self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx],
+                     self.discounts[idx])

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from common.config import DQNConfig
-from learner.dqn import DQNLearner, insert_limit, td_loss, td_target, updates_due
+from learner.dqn import QNetworks, insert_limit, td_loss, td_target, updates_due
 from learner.replay import Batch
 
 
@@ -39,9 +39,10 @@ def test_huber_and_mse_losses_by_hand():
 
 def test_one_update_moves_q_toward_the_target_and_refreshes_theta_old():
     cfg = DQNConfig(hidden=(8,), lr=1e-2, gamma=0.0, target_update_interval=3, max_grad_norm=0)
-    learner = DQNLearner((2,), 2, cfg, seed=0)
+    learner = QNetworks((2,), 2, cfg, seed=0)
     obs = np.array([[1.0, 0.0]] * 4, np.float32)
-    batch = Batch(obs, np.zeros(4, np.int64), np.full(4, 5.0, np.float32), obs, np.zeros(4, bool))
+    batch = Batch(obs, np.zeros(4, np.int64), np.full(4, 5.0, np.float32), obs, np.zeros(4, bool),
+                  np.zeros(4, np.float32))
     before = learner.q(torch.from_numpy(obs))[0, 0].item()
     for _ in range(2):
         learner.update(batch)
@@ -55,7 +56,7 @@ def test_one_update_moves_q_toward_the_target_and_refreshes_theta_old():
 
 def test_polyak_refresh_blends():
     cfg = DQNConfig(hidden=(4,), tau=0.25)
-    learner = DQNLearner((2,), 2, cfg)
+    learner = QNetworks((2,), 2, cfg)
     with torch.no_grad():
         for p in learner.q.parameters():
             p.fill_(1.0)

@@ -39,3 +39,14 @@ def test_sampling_is_uniform_over_what_is_stored():
     assert np.array_equal(batch.next_obs[:, 0], batch.obs[:, 0] + 1)
     with pytest.raises(ValueError, match="empty"):
         ReplayBuffer(3, (1,)).sample(1, np.random.default_rng(0))
+
+
+def test_n_step_transitions_sum_rewards_within_the_piece_by_hand():
+    buf = ReplayBuffer(10, (1,), n_step=3, gamma=0.5)
+    obs = np.arange(5, dtype=np.float32)[:, None]           # x_0 .. x_4
+    buf.add_rollout(obs, np.arange(4), np.array([1.0, 2.0, 4.0, 8.0], np.float32), terminated=True)
+    # R_0 = 1 + .5*2 + .25*4 = 3; R_1 = 2 + 2 + 2 = 6; R_2 = 4 + 4 = 8 (k=2); R_3 = 8 (k=1)
+    assert buf.rewards[:4].tolist() == [3.0, 6.0, 8.0, 8.0]
+    assert buf.next_obs[:4, 0].tolist() == [3, 4, 4, 4]
+    assert buf.discounts[:4].tolist() == [0.125, 0.125, 0.25, 0.5]
+    assert buf.terminated[:4].tolist() == [False, True, True, True]  # they all bootstrap from the terminal x_4

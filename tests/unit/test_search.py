@@ -11,7 +11,8 @@ import torch
 from common import perturbation, wire
 from common.config import ConfigError, SearchConfig
 from common.networks import policy_network
-from learner.search import FitnessInbox, centered_ranks, es_coefficients, hillclimb_coefficients
+from learner.fitness_inbox import FitnessInbox
+from learner.search_rules import centered_ranks, es_coefficients, hillclimb_coefficients
 
 NAN = math.nan
 

@@ -1,0 +1,60 @@
+"""What every actor role shares: when it stops, its env, and the one way it asks for weights.
+
+:class:`ActorRole` stops on STOP or FINISHED, or when the learner or the launcher
+leaves the bus, and closes its env at teardown. :func:`fetch_weights` asks the
+learner's queryable with a bounded wait and backoff.
+
+A query returns at once when no queryable is declared yet (the learner is still
+starting) and after ``per_query`` seconds when one does not answer; between tries
+the wait doubles from ``first_pause`` up to ``max_pause``, so an actor that starts
+before its learner neither spins nor floods the router.
+
+    msg = fetch_weights(bus, keys.weights(run), stop, within=60.0)   # TimeoutError if none
+    msg = fetch_weights(bus, keys.weights(run), stop, within=1.0, required=False)  # None if none
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from common import wire
+from common.bus import Bus
+from common.role import Role
+
+__all__ = ["ActorRole", "fetch_weights"]
+
+
+class ActorRole(Role):
+    role = "actor"
+    stop_on = (wire.Control.STOP, wire.Control.FINISHED)
+    stop_when_gone = frozenset({"learner", "launcher"})
+
+    def __init__(self, cfg, actor_id: int, weights_timeout: float = 60.0):
+        super().__init__(cfg, actor_id)
+        self.weights_timeout = weights_timeout
+        self.env = None
+
+    def teardown(self) -> None:
+        if self.env is not None:
+            self.env.close()
+
+
+def fetch_weights(bus: Bus, key: str, stop: threading.Event, within: float, required: bool = True,
+                  per_query: float = 1.0, first_pause: float = 0.05, max_pause: float = 2.0):
+    """The learner's current Weights message; None if ``stop`` is set, or none came and not ``required``."""
+    deadline = time.monotonic() + within
+    pause = first_pause
+    while not stop.is_set():
+        answer = bus.query(key, "Weights", timeout=min(per_query, max(deadline - time.monotonic(), 0.05)))
+        if answer is not None:
+            return answer
+        left = deadline - time.monotonic()
+        if left <= 0:
+            if required:
+                raise TimeoutError(f"{bus.role} {bus.ident}: no weights from the learner on {key} within "
+                                   f"{within:.0f} s; is the learner running on this bus?")
+            return None
+        stop.wait(min(pause, left))
+        pause = min(2 * pause, max_pause)
+    return None
