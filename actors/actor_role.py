@@ -20,6 +20,7 @@ import time
 
 from common import wire
 from common.bus import Bus
+from common.wire import WireError
 from common.role import Role
 
 __all__ = ["ActorRole", "fetch_weights"]
@@ -41,14 +42,22 @@ class ActorRole(Role):
 
 
 def fetch_weights(bus: Bus, key: str, stop: threading.Event, within: float, required: bool = True,
-                  per_query: float = 1.0, first_pause: float = 0.05, max_pause: float = 2.0):
-    """The learner's current Weights message; None if ``stop`` is set, or none came and not ``required``."""
+                  check=None, per_query: float = 1.0, first_pause: float = 0.05, max_pause: float = 2.0):
+    """The learner's current Weights message; None if ``stop`` is set, or none came and not ``required``.
+
+    ``check(msg)`` may raise WireError: that answer is counted in ``bus.drops`` and not returned.
+    """
     deadline = time.monotonic() + within
     pause = first_pause
     while not stop.is_set():
         answer = bus.query(key, "Weights", timeout=min(per_query, max(deadline - time.monotonic(), 0.05)))
         if answer is not None:
-            return answer
+            try:
+                if check is not None:
+                    check(answer)
+                return answer
+            except WireError as exc:
+                bus.drops.drop(exc.kind, key, str(exc))
         left = deadline - time.monotonic()
         if left <= 0:
             if required:

@@ -22,6 +22,7 @@ from common import keys, wire
 from common.algorithms import algorithm, unroll
 from common.config import RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
+from common.validation import check_weights
 
 __all__ = ["run_actor", "RolloutActor", "LatestWeights", "CreditGate"]
 
@@ -29,18 +30,32 @@ log = logging.getLogger("lanebus.actor")
 
 
 class LatestWeights:
-    """Keeps the newest Weights message seen (by version)."""
+    """Keeps the newest valid Weights message seen (by version).
 
-    def __init__(self):
+    Each one is checked before it is kept (common/validation.py: the network's names and shapes,
+    finite values, the run's algo, a version at most MAX_VERSION_STEP past the one held; the first
+    broadcast counts from -1, the learner's own answer to a query from anything); a bad one raises
+    WireError, which the Bus counts. An older or equal version is ignored.
+    """
+
+    def __init__(self, reference: dict[str, tuple[int, ...]] | None = None, algo: str | None = None):
+        self.reference, self.algo = reference, algo
         self._msg = None
         self._lock = threading.Lock()
         self.received = 0
+        self.ignored_old = 0
 
-    def offer(self, msg) -> None:
+    def offer(self, msg, from_query: bool = False) -> None:
+        with self._lock:
+            held = None if from_query else (-1 if self._msg is None else int(self._msg.version))
+        if self.reference is not None:
+            check_weights(msg, self.reference, held, self.algo)
         with self._lock:
             self.received += 1
             if self._msg is None or msg.version > self._msg.version:
                 self._msg = msg
+            else:
+                self.ignored_old += 1
 
     def latest(self):
         with self._lock:
@@ -50,29 +65,35 @@ class LatestWeights:
 class CreditGate:
     """Blocks an actor while the learner has accepted all the env steps it can use for now.
 
-    The learner's last Credit says how many steps it had and how many it accepts; the
-    steps this actor sent since that message count against the limit too, so an actor
-    never outruns a learner that is busy with a long update.
+    The learner's last Credit says how many steps it took in (in total, and from each actor) and
+    how many it accepts. This actor's own steps still in flight (sent minus what the credit says
+    arrived from it) count against the limit too, so neither a busy learner nor a credit computed
+    before our last pieces arrived lets an actor run ahead.
     """
 
-    def __init__(self):
+    def __init__(self, actor_id: int):
+        self.actor_id = actor_id
         self._credit = None
-        self._since = 0
+        self._sent = 0
         self._cond = threading.Condition()
         self.waited_s = 0.0
 
     def offer(self, credit) -> None:
         with self._cond:
-            self._credit, self._since = credit, 0
+            self._credit = credit
             self._cond.notify_all()
 
     def sent(self, steps: int) -> None:
         with self._cond:
-            self._since += steps
+            self._sent += steps
+
+    def in_flight(self) -> int:
+        c = self._credit
+        return max(self._sent - int(c.received.get(self.actor_id, 0)), 0) if c is not None else 0
 
     def _blocked(self) -> bool:
         c = self._credit
-        return c is not None and c.insert_limit > 0 and c.inserted + self._since >= c.insert_limit
+        return c is not None and c.insert_limit > 0 and c.inserted + self.in_flight() >= c.insert_limit
 
     def wait(self, stop: threading.Event, poll: float = 0.05) -> None:
         start = time.monotonic()
@@ -87,7 +108,7 @@ class RolloutActor(ActorRole):
 
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
-        self.weights, self.gate = LatestWeights(), CreditGate()
+        self.gate = CreditGate(actor_id)
         self.rollouts_published = self.episodes = 0
 
     def setup(self) -> None:
@@ -97,6 +118,7 @@ class RolloutActor(ActorRole):
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions,
                                        epsilon_schedule(self.ident, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
+        self.weights = LatestWeights({k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}, cfg.algo)
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus
@@ -109,7 +131,7 @@ class RolloutActor(ActorRole):
         values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
                   "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
                   "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,
-                  "actor/weights_received": self.weights.received}
+                  "actor/weights_received": self.weights.received, "actor/weights_ignored_old": self.weights.ignored_old}
         if hasattr(self.policy, "epsilon"):
             values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
         return values
@@ -126,9 +148,8 @@ class RolloutActor(ActorRole):
 
     def loop(self) -> None:
         if self.weights.latest() is None:  # a late joiner asks the learner's queryable
-            first = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout)
-            if first is not None:
-                self.weights.offer(first)
+            fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout,
+                          check=lambda m: self.weights.offer(m, from_query=True))  # kept by the check
         self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
                            unroll=unroll(self.cfg), on_episode=self._on_episode)
         while not self.stop.is_set():

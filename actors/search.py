@@ -22,8 +22,10 @@ from actors.evaluate import play_episode
 from actors.policies import behaviour_policy
 from actors.actor_role import ActorRole, fetch_weights
 from common import keys, perturbation, wire
-from common.config import RunConfig
+from common.algorithms import algorithm
+from common.config import RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
+from common.validation import check_generation, check_weights
 
 __all__ = ["SearchActor", "LatestGeneration", "score"]
 
@@ -31,13 +33,20 @@ log = logging.getLogger("lanebus.actor")
 
 
 class LatestGeneration:
-    """Keeps the newest Generation message seen (by number) and wakes whoever waits for a newer one."""
+    """Keeps the newest Generation message seen (by number) and wakes whoever waits for a newer one.
 
-    def __init__(self):
+    With ``check`` (a function of the message and the newest number seen that raises WireError),
+    a generation that does not match the run is refused; the Bus counts it.
+    """
+
+    def __init__(self, check=None):
         self._msg = None
         self._cond = threading.Condition()
+        self.check = check
 
     def offer(self, msg) -> None:
+        if self.check is not None:
+            self.check(msg, self.newest())
         with self._cond:
             if self._msg is None or msg.generation > self._msg.generation:
                 self._msg = msg
@@ -65,7 +74,7 @@ class SearchActor(ActorRole):
 
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
-        self.generations = LatestGeneration()
+        self.generations = LatestGeneration(self._check_generation)
         self.theta = None
         self.version = -1  # the generation theta belongs to
         self.seq = 0
@@ -77,6 +86,17 @@ class SearchActor(ActorRole):
         self.env = make_env(cfg.env, seed=cfg.seed + 1000 * (self.ident + 1))
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + self.ident, greedy=True)
+        self.reference = {k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}
+        sc, alg = cfg.search, algorithm(cfg.algo)
+        self.expected = {"population": sc.population, "sigma": float(np.float32(sc.sigma)),
+                         "antithetic": sc.antithetic, "actors": auto_actor_count(cfg.actors),
+                         "episodes_per_candidate": sc.episodes_per_candidate,
+                         "evaluate_center": alg.scores_center}
+
+    def _check_generation(self, msg, newest: int) -> None:
+        g, population = int(msg.generation), self.cfg.search.population
+        check_generation(msg, self.expected, perturbation.generation_seed(self.cfg.seed, g, population),
+                         perturbation.generation_seed(self.cfg.seed, g - 1, population) if g > 0 else 0, newest)
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus
@@ -92,7 +112,8 @@ class SearchActor(ActorRole):
     def _fetch_theta(self, within: float, required: bool) -> bool:
         """The learner's current theta from its queryable; False if it did not answer."""
         self.weights_queries += 1
-        answer = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, within, required=required)
+        answer = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, within, required=required,
+                               check=lambda m: check_weights(m, self.reference, None, self.cfg.algo))
         if answer is None:
             return False
         self.policy.load(answer)  # checks names and shapes against our network
@@ -140,7 +161,10 @@ class SearchActor(ActorRole):
             return
         answer = self.bus.query(keys.generation(self.cfg.run), "Generation", timeout=1.0)
         if answer is not None:
-            self.generations.offer(answer)
+            try:
+                self.generations.offer(answer)
+            except wire.WireError as exc:
+                self.bus.drops.drop(exc.kind, keys.generation(self.cfg.run), str(exc))
         done = -1
         while not self.stop.is_set():
             gen = self.generations.wait_newer(done, timeout=0.1)

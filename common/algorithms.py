@@ -31,6 +31,7 @@ class Algorithm:
     trainer: str        # 'module:Class' of its update logic: a Trainer, or a search rule for SearchLearner
     version: str        # what one policy version counts
     unroll_from: str    # 'section.field' of the rollout piece length ('' : no rollouts)
+    scores_center: bool = False  # search: each generation also scores the incumbent theta
 
     @property
     def search(self) -> bool:
@@ -47,7 +48,7 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("ppo", "PPO: clipped surrogate, GAE", "ppo", "softmax", "learner.ppo:PPOTrainer",
               "+1 per batch of ppo.steps_per_update transitions (ppo.epochs passes)", "onpolicy.unroll"),
     Algorithm("hillclimb", "hill-climbing: keep the best perturbation if it beats the incumbent", "search",
-              "argmax", "learner.search_rules:HillClimb", "the generation number", ""),
+              "argmax", "learner.search_rules:HillClimb", "the generation number", "", scores_center=True),
     Algorithm("es", "evolution strategies (Salimans et al. 2017), antithetic, centered ranks", "search", "argmax",
               "learner.search_rules:EvolutionStrategy", "the generation number", ""),
 )}

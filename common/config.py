@@ -14,11 +14,11 @@ import os
 from dataclasses import dataclass
 
 from common.algorithms import ALGORITHMS, algo_help
-from common.options import ConfigError, option
+from common.options import ConfigError, check_ranges, option
 
 __all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
            "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig",
-           "RunConfig", "auto_actor_count", "ConfigError"]
+           "RunConfig", "auto_actor_count", "check_actor_count", "machine_actor_limit", "ConfigError"]
 
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
 DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
@@ -39,7 +39,7 @@ class EnvConfig:
     observation: str = option("kinematics", "lane switching observation: K closest cars, or an occupancy grid",
                               choices=("kinematics", "occupancy"))
     vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds "
-                              "(the ego included)")
+                              "(the ego included)", at_least=1)
     actions: str = option("lateral", "lane switching actions: 'lateral' = left, stay, right; 'primitives' = "
                           "the seed's seven: left aggressive/normal/slow, stay, right slow/normal/aggressive",
                           choices=("lateral", "primitives"))
@@ -49,12 +49,12 @@ class EnvConfig:
         DEFAULT_TRAFFIC_SPEEDS,
         "mixed traffic: other cars' preferred speeds [m/s] as (weight, low, high) triples of a mixture of "
         "uniform bands")
-    cars: int = option(30, "mixed traffic: how many other cars the road holds")
-    duration: int = option(40, "mixed: episode length in seconds (the policy decides once a second)")
-    density: float = option(0.6, "mixed traffic: highway-env's vehicles_density (1: its stock spacing)")
-    set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]")
-    crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)")
-    lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun")
+    cars: int = option(30, "mixed traffic: how many other cars the road holds", at_least=1)
+    duration: int = option(40, "mixed: episode length in seconds (the policy decides once a second)", at_least=1)
+    density: float = option(0.6, "mixed traffic: highway-env's vehicles_density (1: its stock spacing)", above=0, at_most=5)
+    set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]", above=0, at_most=40)
+    crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)", at_least=0)
+    lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun", at_least=0)
 
     def __post_init__(self):
         bands = self.traffic_speeds
@@ -62,11 +62,7 @@ class EnvConfig:
                                                     for w, lo, hi in zip(bands[::3], bands[1::3], bands[2::3])):
             raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
                               "weight > 0 and 0 < low <= high")
-        if self.cars < 1 or self.duration < 1:
-            raise ConfigError(f"env.cars={self.cars} and env.duration={self.duration} must be at least 1")
-        if not 0 < self.density <= 5 or not 0 < self.set_speed <= 40 or self.vehicles < 1:
-            raise ConfigError(f"env.density={self.density} must be in (0, 5], env.set_speed={self.set_speed} "
-                              f"in (0, 40], env.vehicles={self.vehicles} at least 1")
+        check_ranges(self, "env.")
         if self.variant == "stock" and self.actions == "primitives":
             raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "
                               "'mixed' or 'uniform', not 'stock'")
@@ -75,77 +71,89 @@ class EnvConfig:
 @dataclass(frozen=True)
 class DQNConfig:
     hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the Q-network MLP")
-    lr: float = option(5e-4, "Adam learning rate")
+    lr: float = option(5e-4, "Adam learning rate", above=0)
     lr_end_fraction: float = option(1.0, "the learning rate decays linearly to lr*this at the end of the budget "
-                                         "(1: constant)")
-    gamma: float = option(0.8, "discount factor")
-    batch_size: int = option(32, "mini-batch size of each SGD update")
-    buffer_size: int = option(15000, "replay buffer capacity, in transitions")
-    learning_starts: int = option(200, "transitions in the buffer before the first update")
-    updates_per_step: float = option(1.0, "SGD updates per env step inserted (the samples-per-insert knob)")
-    target_update_interval: int = option(50, "updates between target-network refreshes (tau=1: hard copy)")
-    tau: float = option(1.0, "target refresh: theta_old <- tau*theta + (1-tau)*theta_old")
+                                         "(1: constant)", at_least=0, at_most=1)
+    gamma: float = option(0.8, "discount factor", at_least=0, at_most=1)
+    batch_size: int = option(32, "mini-batch size of each SGD update", at_least=1)
+    buffer_size: int = option(15000, "replay buffer capacity, in transitions", at_least=1)
+    learning_starts: int = option(200, "transitions in the buffer before the first update", at_least=0)
+    updates_per_step: float = option(1.0, "SGD updates per env step inserted (the samples-per-insert knob)", above=0)
+    target_update_interval: int = option(50, "updates between target-network refreshes (tau=1: hard copy)", at_least=1)
+    tau: float = option(1.0, "target refresh: theta_old <- tau*theta + (1-tau)*theta_old", above=0, at_most=1)
     n_step: int = option(1, "n-step returns: each target sums up to n rewards of its piece and bootstraps "
-                            "from gamma^k * Q(x_{t+k}) (1: the seed's one-step target)")
+                            "from gamma^k * Q(x_{t+k}) (1: the seed's one-step target)", at_least=1)
     double: bool = option(False, "Double DQN: the online net picks a', the target net scores it")
     loss: str = option("huber", "TD loss", choices=("huber", "mse"))
-    max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)")
+    max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
     exploration: str = option("auto", "epsilon schedule of the actors: 'decay' = every actor decays linearly "
                               "from epsilon_start to epsilon_final over exploration_fraction of its share of the "
                               "budget; 'apex' = Ape-X's fixed eps_i = apex_epsilon^(1 + apex_alpha*i/(N-1)); "
                               "'auto' = decay below apex_min_actors actors, else apex",
                               choices=("auto", "decay", "apex"))
-    epsilon_start: float = option(1.0, "'decay': initial exploration epsilon")
-    epsilon_final: float = option(0.05, "'decay': final exploration epsilon")
-    exploration_fraction: float = option(0.1, "'decay': fraction of the budget over which epsilon decays")
-    apex_epsilon: float = option(0.4, "'apex': base epsilon, eps_i = eps^(1 + alpha*i/(N-1))")
-    apex_alpha: float = option(7.0, "'apex': alpha")
-    apex_min_actors: int = option(8, "'auto': this many actors or more use the Ape-X spread")
-    unroll: int = option(8, "transitions per rollout message (short pieces: low latency)")
-    weights_every: int = option(50, "publish weights every this many updates")
-    credit_slack: int = option(1000, "env steps actors may run ahead of the update ratio before they wait")
+    epsilon_start: float = option(1.0, "'decay': initial exploration epsilon", at_least=0, at_most=1)
+    epsilon_final: float = option(0.05, "'decay': final exploration epsilon", at_least=0, at_most=1)
+    exploration_fraction: float = option(0.1, "'decay': fraction of the budget over which epsilon decays", above=0, at_most=1)
+    apex_epsilon: float = option(0.4, "'apex': base epsilon, eps_i = eps^(1 + alpha*i/(N-1))", at_least=0, at_most=1)
+    apex_alpha: float = option(7.0, "'apex': alpha", at_least=0)
+    apex_min_actors: int = option(8, "'auto': this many actors or more use the Ape-X spread", at_least=1)
+    unroll: int = option(8, "transitions per rollout message (short pieces: low latency)", at_least=1)
+    weights_every: int = option(50, "publish weights every this many updates", at_least=1)
+    credit_slack: int = option(1000, "env steps actors may run ahead of the update ratio before they wait", at_least=0)
+
+    def __post_init__(self):
+        check_ranges(self, "dqn.")
 
 
 @dataclass(frozen=True)
 class OnPolicyConfig:
     """What REINFORCE and PPO share: data freshness and the acting side."""
 
-    max_lag: int = option(0, "data more than this many policy versions behind the learner is stale")
+    max_lag: int = option(0, "data more than this many policy versions behind the learner is stale", at_least=0)
     stale: str = option("correct", "stale data: drop it (and count it), or keep it and weight it by truncated "
                         "importance ratios (V-trace style)", choices=("drop", "correct"))
-    rho_clip: float = option(1.0, "'correct': importance ratios pi/mu are truncated at this value")
-    unroll: int = option(0, "transitions per rollout message (0: whole episodes)")
+    rho_clip: float = option(1.0, "'correct': importance ratios pi/mu are truncated at this value", above=0)
+    unroll: int = option(0, "transitions per rollout message (0: whole episodes)", at_least=0)
+
+    def __post_init__(self):
+        check_ranges(self, "onpolicy.")
 
 
 @dataclass(frozen=True)
 class ReinforceConfig:
     hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP")
-    lr: float = option(1e-3, "Adam learning rate of the policy")
-    value_lr: float = option(1e-3, "Adam learning rate of the value baseline")
-    gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 40-step episodes)")
+    lr: float = option(1e-3, "Adam learning rate of the policy", above=0)
+    value_lr: float = option(1e-3, "Adam learning rate of the value baseline", above=0)
+    gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 40-step episodes)", at_least=0, at_most=1)
     baseline: str = option("value", "what is subtracted from the return-to-go",
                            choices=("value", "mean", "none"))
-    entropy_coef: float = option(0.0, "entropy bonus weight")
-    episodes_per_update: int = option(8, "N trajectories per policy update (each update bumps the version)")
-    value_epochs: int = option(4, "value-network passes over each batch")
-    max_grad_norm: float = option(1.0, "clip the gradient's global norm to this (0: no clipping)")
+    entropy_coef: float = option(0.0, "entropy bonus weight", at_least=0)
+    episodes_per_update: int = option(8, "N trajectories per policy update (each update bumps the version)", at_least=1)
+    value_epochs: int = option(4, "value-network passes over each batch", at_least=0)
+    max_grad_norm: float = option(1.0, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
     normalize_advantages: bool = option(True, "scale advantages to unit variance per batch")
+
+    def __post_init__(self):
+        check_ranges(self, "reinforce.")
 
 
 @dataclass(frozen=True)
 class PPOConfig:
     # highway-env's published PPO recipe: MLP 256-256, lr 5e-4, gamma 0.8, batch 64, 10 epochs
     hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the policy and value MLPs")
-    lr: float = option(5e-4, "Adam learning rate (policy and value)")
-    gamma: float = option(0.8, "discount factor (lane switching: 40-step episodes)")
-    gae_lambda: float = option(0.95, "GAE lambda")
-    clip: float = option(0.2, "clipped surrogate: ratio kept in [1-clip, 1+clip]")
-    epochs: int = option(10, "passes over each batch")
-    minibatch_size: int = option(64, "transitions per SGD mini-batch")
-    steps_per_update: int = option(512, "transitions per batch (whole pieces; each update bumps the version)")
-    value_coef: float = option(0.5, "value loss weight")
-    entropy_coef: float = option(0.0, "entropy bonus weight")
-    max_grad_norm: float = option(0.5, "clip the gradient's global norm to this (0: no clipping)")
+    lr: float = option(5e-4, "Adam learning rate (policy and value)", above=0)
+    gamma: float = option(0.8, "discount factor (lane switching: 40-step episodes)", at_least=0, at_most=1)
+    gae_lambda: float = option(0.95, "GAE lambda", at_least=0, at_most=1)
+    clip: float = option(0.2, "clipped surrogate: ratio kept in [1-clip, 1+clip]", above=0)
+    epochs: int = option(10, "passes over each batch", at_least=1)
+    minibatch_size: int = option(64, "transitions per SGD mini-batch", at_least=1)
+    steps_per_update: int = option(512, "transitions per batch (whole pieces; each update bumps the version)", at_least=1)
+    value_coef: float = option(0.5, "value loss weight", at_least=0)
+    entropy_coef: float = option(0.0, "entropy bonus weight", at_least=0)
+    max_grad_norm: float = option(0.5, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
+
+    def __post_init__(self):
+        check_ranges(self, "ppo.")
 
 
 @dataclass(frozen=True)
@@ -153,19 +161,17 @@ class SearchConfig:
     """Gradient-free policy search: hill-climbing and evolution strategies."""
 
     hidden: tuple[int, ...] = option((16,), "hidden layer sizes of the policy MLP")
-    sigma: float = option(0.1, "perturbation scale: candidates are theta +- sigma * eps")
-    lr: float = option(0.05, "ES step size alpha: theta += alpha/(n*sigma) * sum_k w_k eps_k")
-    population: int = option(16, "perturbations per generation (ES: each evaluated at +eps and -eps)")
-    episodes_per_candidate: int = option(1, "episodes averaged into each candidate's score")
-    weight_decay: float = option(0.0, "ES: theta shrinks by lr*weight_decay*theta per generation")
+    sigma: float = option(0.1, "perturbation scale: candidates are theta +- sigma * eps", above=0)
+    lr: float = option(0.05, "ES step size alpha: theta += alpha/(n*sigma) * sum_k w_k eps_k", above=0)
+    population: int = option(16, "perturbations per generation (ES: each evaluated at +eps and -eps)", at_least=1)
+    episodes_per_candidate: int = option(1, "episodes averaged into each candidate's score", at_least=1)
+    weight_decay: float = option(0.0, "ES: theta shrinks by lr*weight_decay*theta per generation", at_least=0)
     antithetic: bool = option(True, "evaluate every perturbation at +eps and -eps (mirrored sampling)")
     generation_timeout: float = option(120.0, "seconds the learner waits for a generation's missing scores "
-                                              "before it moves on without them (and logs who was missing)")
+                                              "before it moves on without them (and logs who was missing)", above=0)
 
     def __post_init__(self):
-        if self.population < 1 or self.episodes_per_candidate < 1 or not self.sigma > 0:
-            raise ConfigError(f"search: population={self.population} and episodes_per_candidate="
-                              f"{self.episodes_per_candidate} must be at least 1, sigma={self.sigma} above 0")
+        check_ranges(self, "search.")
 
 
 @dataclass(frozen=True)
@@ -177,20 +183,29 @@ class BusConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    episodes: int = option(30, "evaluation episodes at the end of training (every reference plays the same seeds)")
-    seed: int = option(10_000, "first evaluation seed; episode k uses seed+k")
+    episodes: int = option(30, "evaluation episodes at the end of training (every reference plays the same seeds)", at_least=1)
+    seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
     select_every: int = option(0, "the learner scores its greedy policy every this many updates and the "
-                                  "checkpoint keeps the best-scoring weights (0: the checkpoint is the last weights)")
-    select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)")
+                                  "checkpoint keeps the best-scoring weights (0: the checkpoint is the last weights)", at_least=0)
+    select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)", at_least=1)
+
+    def __post_init__(self):
+        check_ranges(self, "eval.")
 
 
 @dataclass(frozen=True)
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
-    steps: int = option(8000, "env-step budget of the whole run (all actors together)")
-    actors: int = option(0, "actor processes (0: one per core; the resolved number is written to config.json)")
-    seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)")
+    steps: int = option(8000, "env-step budget of the whole run (all actors together)", at_least=1)
+    actors: int = option(0, "actor processes (0: one per core; the resolved number is written to config.json; "
+                            "more than this machine holds needs --force-actors)", at_least=0, at_most=4096)
+    actor_ids: int = option(0, "actor ids the learner accepts data from, 0..N-1 (0: N = --actors); raise it for "
+                               "actors that join the run from elsewhere (rollouts from other ids are dropped)",
+                            at_least=0, at_most=65536)
+    force_actors: bool = option(False, "start --actors processes even if that is more than this machine holds "
+                                       "(4 per core, and ACTOR_MEMORY_MB of available memory each)")
+    seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)", at_least=0)
     out: str = option("runs", "folder that holds run folders")
     env: EnvConfig = option(EnvConfig(), "environment")
     dqn: DQNConfig = option(DQNConfig(), "DQN hyperparameters")
@@ -202,10 +217,35 @@ class RunConfig:
     eval: EvalConfig = option(EvalConfig(), "final evaluation")
 
     def __post_init__(self):
-        if self.steps < 1:
-            raise ConfigError(f"steps={self.steps} must be at least 1")
-        if self.actors < 0:
-            raise ConfigError(f"actors={self.actors} must be 0 (auto) or more")
+        check_ranges(self)
+
+
+ACTOR_MEMORY_MB = 400  # one actor process with torch and highway-env holds about 275 MB
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def machine_actor_limit() -> int:
+    """How many actor processes this machine holds: 4 per core, and ACTOR_MEMORY_MB of available memory each."""
+    limit = 4 * _cores()
+    try:
+        with open("/proc/meminfo") as f:
+            available_kb = next(int(line.split()[1]) for line in f if line.startswith("MemAvailable:"))
+        limit = min(limit, max(1, available_kb // 1024 // ACTOR_MEMORY_MB))
+    except (OSError, StopIteration, ValueError):
+        pass
+    return limit
+
+
+def check_actor_count(cfg: "RunConfig") -> None:
+    """ConfigError if ``cfg.actors`` is more than this machine holds, unless ``cfg.force_actors``."""
+    limit = machine_actor_limit()
+    if cfg.actors > limit and not cfg.force_actors:
+        raise ConfigError(f"--actors {cfg.actors} is more than this machine holds: at most {limit} here "
+                          f"({_cores()} cores, {ACTOR_MEMORY_MB} MB of available memory per actor); "
+                          "pass --force-actors true to start them anyway")
 
 
 def auto_actor_count(requested: int = 0) -> int:
@@ -217,5 +257,4 @@ def auto_actor_count(requested: int = 0) -> int:
     """
     if requested > 0:
         return requested
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, cores)
+    return max(1, _cores())

@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ConfigError", "option", "from_dict", "to_dict", "load_toml", "add_arguments",
+__all__ = ["ConfigError", "option", "check_ranges", "flag_name", "from_dict", "to_dict", "load_toml", "add_arguments",
            "overrides_from_args", "merge", "dumps_json"]
 
 
@@ -30,14 +30,44 @@ class ConfigError(ValueError):
     """A config key or value that is not valid; the message names it and the valid choices."""
 
 
-def option(default: Any, help: str, choices: typing.Sequence[Any] | None = None, flag: str | None = None):
-    """A config field with its help text, optional allowed values and an optional short flag."""
-    meta = {"help": help, "choices": tuple(choices) if choices else None, "flag": flag}
+def option(default: Any, help: str, choices: typing.Sequence[Any] | None = None, flag: str | None = None,
+           at_least: float | None = None, above: float | None = None, at_most: float | None = None):
+    """A config field with its help text, optional allowed values, an optional short flag, and the
+    range a number must lie in (``at_least`` <= x, ``above`` < x, x <= ``at_most``; checked by
+    :func:`check_ranges`, shown in ``--help``)."""
+    bounds = [f">= {at_least:g}" if at_least is not None else "", f"> {above:g}" if above is not None else "",
+              f"<= {at_most:g}" if at_most is not None else ""]
+    meta = {"help": help, "choices": tuple(choices) if choices else None, "flag": flag,
+            "at_least": at_least, "above": above, "at_most": at_most, "range": " and ".join(b for b in bounds if b)}
     if isinstance(default, (list, dict, set)):
         raise TypeError("use a tuple default for sequences: configs are frozen")
     if is_dataclass(default):
         return dataclasses.field(default_factory=lambda: default, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+def flag_name(path: str) -> str:
+    """The command-line flag of a dotted config path: 'dqn.batch_size' -> '--dqn.batch-size'."""
+    return "--" + path.replace("_", "-")
+
+
+def _in_range(value, meta) -> bool:
+    if value != value:  # NaN is in no range
+        return False
+    return not ((meta["at_least"] is not None and value < meta["at_least"])
+                or (meta["above"] is not None and value <= meta["above"])
+                or (meta["at_most"] is not None and value > meta["at_most"]))
+
+
+def check_ranges(config, where: str = "") -> None:
+    """ConfigError naming the first field (nested ones included) whose number is outside its range."""
+    for f in fields(config):
+        value, path = getattr(config, f.name), f"{where}{f.name}"
+        if is_dataclass(value):
+            check_ranges(value, path + ".")
+        elif f.metadata.get("range") and isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not _in_range(value, f.metadata):
+                raise ConfigError(f"{flag_name(path)} {value!r} is out of range: it must be {f.metadata['range']}")
 
 
 def _hints(cls) -> dict[str, Any]:
@@ -138,11 +168,12 @@ def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None) -> None:
         for part in path.split("."):
             value = getattr(value, part)
         shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
-        names = [f"--{path.replace('_', '-')}"]
+        names = [flag_name(path)]
         if f.metadata.get("flag"):
             names.insert(0, f.metadata["flag"])
         kwargs: dict[str, Any] = dict(dest="cfg:" + path, default=argparse.SUPPRESS,
-                                      help=f"{f.metadata.get('help', '')} (default: {shown})")
+                                      help=f"{f.metadata.get('help', '')} (default: {shown}"
+                                           + (f"; {f.metadata['range']})" if f.metadata.get("range") else ")"))
         if f.metadata.get("choices"):
             kwargs["choices"] = f.metadata["choices"]
         if typing.get_origin(hint) is tuple:

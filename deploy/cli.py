@@ -109,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
             print(inspect_archive(args.archive, as_json=args.json))
             return 0
         cfg = resolve_config(args)
+        if args.role == "train":
+            from common.config import check_actor_count
+
+            check_actor_count(cfg)
         if args.role == "eval" and args.video and not args.video.lower().endswith(".gif"):
             raise ValueError(f"--video {args.video!r}: the file name must end in .gif")
     except (ConfigError, FileNotFoundError, ValueError) as exc:

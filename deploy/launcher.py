@@ -26,7 +26,7 @@ from tqdm import tqdm
 from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.bus import Bus
-from common.config import RunConfig, auto_actor_count
+from common.config import RunConfig, auto_actor_count, check_actor_count
 from common.options import dumps_json
 from common.run_folder import RunFolder
 
@@ -123,22 +123,21 @@ def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], t
 def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
     """Run learner, actors and recorder to the step budget, then evaluate; returns the summary."""
     cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors))
-    folder = RunFolder.create(cfg.out, cfg.run)
-    run_dir = folder.root
-    config_path = folder.config
-    config_path.write_text(dumps_json(cfg))
+    check_actor_count(cfg)
     role_cmd = [sys.executable, "-m", "deploy.cli"]
-    common_args = ["--config", str(config_path)]
     watch = _Watch()
     roles: list[_Role] = []
     out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
 
     def start(name: str, role: str, extra: list[str]) -> _Role:
-        r = _Role(name, role_cmd + [role] + common_args + extra, folder.log(name))
+        r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name))
         roles.append(r)
         return r
 
     with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen) as bus:
+        folder = RunFolder.create(cfg.out, cfg.run)  # only once the router is up: a failed start leaves no folder
+        run_dir = folder.root
+        folder.config.write_text(dumps_json(cfg))
         bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
         bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
         bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)

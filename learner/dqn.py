@@ -108,10 +108,12 @@ def updates_due(inserted: int, cfg: DQNConfig) -> int:
 
 
 def insert_limit(updates: int, cfg: DQNConfig) -> int:
-    """Transitions the learner accepts before it has caught up on updates (0: no limit)."""
-    if cfg.updates_per_step <= 0:
-        return 0
-    return cfg.learning_starts + int(np.ceil(updates / cfg.updates_per_step)) + cfg.credit_slack
+    """Transitions the learner accepts before it has caught up on updates.
+
+    It always admits the transitions that make update ``updates + 1`` due, so with any ratio and any
+    slack the credit arithmetic cannot reach a point where actors wait for updates that wait for them.
+    """
+    return cfg.learning_starts + int(np.ceil((updates + 1) / cfg.updates_per_step)) + cfg.credit_slack
 
 
 class DQNTrainer:

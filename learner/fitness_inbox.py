@@ -25,7 +25,8 @@ class FitnessInbox:
         bus.subscribe(keys.all_fitness(run), "Fitness", inbox.on_message)
     """
 
-    def __init__(self):
+    def __init__(self, actors: int = 2**31, max_steps: int = 2**31):
+        self.actors, self.max_steps = actors, max_steps  # ids 0..actors-1; env steps one score may cost
         self._cond = threading.Condition()
         self.gen = None
         self._scores: dict[tuple[int, int], wire.Fitness] = {}
@@ -41,8 +42,12 @@ class FitnessInbox:
     def on_message(self, key: str, msg) -> None:
         if key.rsplit("/", 1)[-1] != str(msg.actor_id):
             raise wire.WireError("actor_mismatch", f"actor_id {msg.actor_id} published on {key}")
+        if msg.actor_id >= self.actors:
+            raise wire.WireError("unknown_actor", f"actor_id {msg.actor_id}; this run's actors are 0..{self.actors - 1}")
         if msg.sign not in (-1, 0, 1) or not math.isfinite(msg.episode_return):
             raise wire.WireError("bad_fitness", f"sign {msg.sign}, return {msg.episode_return}")
+        if not 0 < msg.env_steps <= self.max_steps:
+            raise wire.WireError("bad_fitness", f"{msg.env_steps} env steps for one score; at most {self.max_steps}")
         with self._cond:
             expected = self._next_seq.get(msg.actor_id, 0)
             if msg.seq > expected:

@@ -1,12 +1,19 @@
 """Rollout ingest: checks every Rollout, tracks per-actor sequence numbers, and queues it.
 
+A rollout is used only if it decodes, holds together, fits the run
+(common/validation.py: actions in range, finite floats, known actor id, piece
+length, a policy version the learner has published) and carries the next or a
+later sequence number of its actor: a repeated or late one is counted and
+dropped, so no step enters the replay buffer twice. Every rejection raises a
+WireError, which the Bus counts by reason.
+
 Zenoh calls :meth:`RolloutIngest.on_message` on its own delivery thread, so the
 learner's training loop never stops the bus from draining. The queue is
 bounded: when it is full, ``put`` waits, and Zenoh's reliable, blocking
 publishers slow the actors down rather than lose anything (the learner's
 credits keep it from getting there).
 
-    ingest = RolloutIngest(obs_shape=(5, 5))
+    ingest = RolloutIngest(limits, current_version=lambda: trainer.version)
     bus.subscribe(keys.rollouts(run), "Rollout", ingest.on_message)
     for msg, arrays in ingest.drain(timeout=0.01): ...
 """
@@ -17,14 +24,18 @@ import queue
 import threading
 from collections import Counter
 
+from typing import Callable
+
+from common.validation import RolloutLimits, check_rollout_contents
 from common.wire import WireError, check_rollout
 
 __all__ = ["RolloutIngest"]
 
 
 class RolloutIngest:
-    def __init__(self, obs_shape: tuple[int, ...] | None, capacity: int = 20_000):
-        self.obs_shape = obs_shape
+    def __init__(self, limits: RolloutLimits, current_version: Callable[[], int] = lambda: 2**63,
+                 capacity: int = 20_000):
+        self.limits, self.current_version = limits, current_version
         self.queue: queue.Queue = queue.Queue(maxsize=capacity)
         self._lock = threading.Lock()
         self.expected: dict[int, int] = {}   # actor -> next sequence number
@@ -37,16 +48,25 @@ class RolloutIngest:
         key_actor = key.rsplit("/", 1)[-1]
         if key_actor != str(msg.actor_id):
             raise WireError("actor_mismatch", f"actor_id {msg.actor_id} published on {key}")
-        arrays = check_rollout(msg, self.obs_shape)
+        arrays = check_rollout(msg, self.limits.obs_shape)
+        check_rollout_contents(msg, arrays, self.limits)
+        if msg.policy_version > self.current_version():
+            raise WireError("bad_version", f"policy_version {msg.policy_version} is newer than the learner's "
+                                           f"{self.current_version()}")
         with self._lock:
             expected = self.expected.get(msg.actor_id, 0)
-            if msg.seq > expected:
-                self.gaps += msg.seq - expected
-            elif msg.seq < expected:
+            if msg.seq < expected:
                 self.out_of_order += 1
-            self.expected[msg.actor_id] = max(expected, msg.seq + 1)
+                raise WireError("repeated_seq", f"actor {msg.actor_id} seq {msg.seq}, expected {expected} or later")
+            self.gaps += msg.seq - expected
+            self.expected[msg.actor_id] = msg.seq + 1
             self.received[msg.actor_id] += 1
         self.queue.put((msg, arrays))
+
+    def restarted(self, actor_id: int) -> None:
+        """A new process took the actor's id: its sequence numbers start again from 0."""
+        with self._lock:
+            self.expected.pop(actor_id, None)
 
     def drain(self, timeout: float = 0.0, limit: int = 10_000) -> list:
         """Everything queued (up to ``limit``), waiting up to ``timeout`` for the first item."""

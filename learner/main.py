@@ -15,16 +15,17 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections import deque
+from collections import Counter, deque
 from pathlib import Path
 
 from common import keys, wire
-from common.algorithms import algorithm
+from common.algorithms import algorithm, unroll
 from common.config import RunConfig
 from common.envs import env_spec, make_env
 from common.options import to_dict
 from common.role import Role
 from common.run_folder import RunFolder
+from common.validation import RolloutLimits, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
 from learner.ingest import RolloutIngest
@@ -33,6 +34,8 @@ from learner.selection import BestWeights
 __all__ = ["Learner", "run_learner"]
 
 log = logging.getLogger("lanebus.learner")
+
+CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
 
 
 class Learner(Role):
@@ -46,6 +49,8 @@ class Learner(Role):
         self.recent_returns: deque[float] = deque(maxlen=20)
         self.recent_crashes: deque[float] = deque(maxlen=20)
         self.finished = False
+        self.actors_seen: set[int] = set()
+        self.received_steps: Counter[int] = Counter()  # env steps taken in, per actor id
         self.credit_sent, self.credit_at = (-1, -1), 0.0
 
     def setup(self) -> None:
@@ -54,7 +59,8 @@ class Learner(Role):
         obs_shape, n_actions = env_spec(self.env)
         self.trainer = make_trainer(self.cfg, obs_shape, n_actions)
         self.selector = BestWeights(self.env, self.cfg.eval)
-        self.ingest = RolloutIngest(obs_shape)
+        limits = RolloutLimits.for_run(self.cfg, obs_shape, n_actions, max_episode_steps(self.env), unroll(self.cfg))
+        self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
         self.current_weights = self._weights_message()
 
     def declare(self) -> None:
@@ -64,6 +70,14 @@ class Learner(Role):
         self.control_pub = bus.publisher(keys.control(run))
         bus.serve(keys.weights(run), lambda: self.current_weights)
         bus.subscribe(keys.rollouts(run), "Rollout", self.ingest.on_message)
+        bus.watch_alive(keys.all_alive(run), self._on_alive)
+
+    def _on_alive(self, key: str, is_alive: bool) -> None:
+        role, ident = keys.alive_role(key)
+        if role == "actor" and is_alive and ident in self.actors_seen:
+            self.ingest.restarted(ident)  # a new process under a known id counts its pieces from 0
+        if role == "actor" and is_alive:
+            self.actors_seen.add(ident)
 
     def _weights_message(self):
         t = self.trainer
@@ -75,12 +89,14 @@ class Learner(Role):
         self.weights_published += 1
 
     def publish_credit(self, force: bool = False) -> None:
-        """Tell actors what the learner has and accepts, when that changed (at most every 20 ms)."""
+        """Tell actors what the learner has and accepts: when that changed (at most every 20 ms), and
+        every CREDIT_REPEAT_S regardless, so a lost or forged credit cannot hold actors for long."""
         state = (self.trainer.insert_limit(), self.env_steps)
-        if force or (state != self.credit_sent and time.monotonic() - self.credit_at > 0.02):
+        since = time.monotonic() - self.credit_at
+        if force or since > CREDIT_REPEAT_S or (state != self.credit_sent and since > 0.02):
             self.credit_sent, self.credit_at = state, time.monotonic()
             self.credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
-                                                        wall_time=time.time())))
+                                                        received=dict(self.received_steps), wall_time=time.time())))
 
     def metrics(self) -> dict[str, float]:
         t, ingested = self.trainer, self.ingest.stats()
@@ -100,6 +116,7 @@ class Learner(Role):
 
     def _take(self, msg, arrays) -> None:
         self.env_steps += len(arrays["actions"])
+        self.received_steps[msg.actor_id] += len(arrays["actions"])
         lag = self.trainer.version - msg.policy_version
         self.lag_sum += lag
         self.lag_max = max(self.lag_max, lag)
@@ -144,6 +161,8 @@ class Learner(Role):
                 self._take(msg, arrays)
             if not self.finished:
                 self._train_step()
+            if self.finished:
+                self.publish_credit()  # the repeats go on: actors learn of the end from FINISHED
             self.tick()
 
     def finish(self) -> dict:

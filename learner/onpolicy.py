@@ -40,6 +40,7 @@ class Piece:
     truncated: bool
     episode_end: bool
     version: int
+    offset: int = 0            # the episode step of its first transition (Rollout.step_offset)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -71,7 +72,7 @@ class Freshness:
         return Piece(int(msg.actor_id), int(msg.episode_id), own["observations"].astype(np.float32, copy=False),
                      own["actions"].astype(np.int64, copy=False), own["rewards"].astype(np.float32, copy=False),
                      own["log_probs"].astype(np.float32, copy=False), np.full(t, stale), bool(msg.terminated),
-                     bool(msg.truncated), done, int(msg.policy_version))
+                     bool(msg.truncated), done, int(msg.policy_version), int(msg.step_offset))
 
     def rejudge(self, piece: Piece, learner_version: int) -> Piece | None:
         """Judge a piece again when it is used: one that waited past a full batch may have gone stale."""
@@ -100,11 +101,15 @@ def concat(pieces: list[Piece]) -> Piece:
                  np.concatenate([p.obs[:-1] for p in pieces] + [last.obs[-1:]]),
                  np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
                  np.concatenate([p.behaviour_logp for p in pieces]), np.concatenate([p.stale for p in pieces]),
-                 last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces))
+                 last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces), first.offset)
 
 
 class EpisodeAssembler:
-    """Joins each actor's pieces into whole episodes; an episode missing a piece is discarded."""
+    """Joins each actor's pieces into whole episodes; an episode missing a piece is discarded.
+
+    A piece must start where the episode's pieces so far end (its step_offset): a lost,
+    repeated or forged piece breaks the episode, which is discarded and counted, never spliced.
+    """
 
     def __init__(self):
         self._open: dict[tuple[int, int], list[Piece]] = {}
@@ -129,6 +134,9 @@ class EpisodeAssembler:
                 self._broken.discard(key)
             return None
         parts = self._open.setdefault(key, [])
+        if piece.offset != sum(len(p) for p in parts):
+            self.drop(piece.actor_id, piece.episode_id, piece.episode_end)
+            return None
         parts.append(piece)
         if not piece.episode_end:
             return None

@@ -28,6 +28,7 @@ from common.networks import policy_network
 from common.options import to_dict
 from common.role import Role
 from common.run_folder import RunFolder
+from common.validation import accepted_actor_ids, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import load_entry
 from learner.fitness_inbox import FitnessInbox
@@ -55,7 +56,6 @@ class SearchLearner(Role):
         self.folder = RunFolder(Path(run_dir))
         self.sc = cfg.search
         self.rule = load_entry(algorithm(cfg.algo).trainer)(cfg.search)
-        self.inbox = FitnessInbox()
         self.alive: set[int] = set()
         self.seen: set[int] = set()
         self.absent_logged: set[int] = set()
@@ -70,11 +70,13 @@ class SearchLearner(Role):
         self.folder.root.mkdir(parents=True, exist_ok=True)
         env = make_env(self.cfg.env, seed=self.cfg.seed)
         obs_shape, n_actions = env_spec(env)
+        episode_steps = max_episode_steps(env)
         env.close()
         torch.manual_seed(self.cfg.seed)
         self.net = policy_network(obs_shape, n_actions, self.sc.hidden)
         self.theta = perturbation.flatten(self.net)
         self.n_actors = auto_actor_count(self.cfg.actors)
+        self.inbox = FitnessInbox(accepted_actor_ids(self.cfg), self.sc.episodes_per_candidate * episode_steps)
         self.current_weights = self._weights_message(0)
 
     def declare(self) -> None:
@@ -118,7 +120,7 @@ class SearchLearner(Role):
         gen = wire.Generation(
             generation=g, base_seed=perturbation.generation_seed(self.cfg.seed, g, sc.population),
             population=sc.population, sigma=sc.sigma, antithetic=sc.antithetic, actors=self.n_actors,
-            episodes_per_candidate=sc.episodes_per_candidate, evaluate_center=self.rule.evaluate_center,
+            episodes_per_candidate=sc.episodes_per_candidate, evaluate_center=algorithm(self.cfg.algo).scores_center,
             prev_base_seed=prev_seed, prev_coefficients=list(prev_coefficients), prev_decay=prev_decay,
             wall_time=time.time())
         self.current_weights = self._weights_message(g)  # before the announcement: a joiner must find theta_g

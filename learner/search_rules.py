@@ -88,9 +88,8 @@ def hillclimb_coefficients(f_plus: np.ndarray, f_minus: np.ndarray | None, cente
 
 
 class SearchRule:
-    """How one generation's scores move theta; ``evaluate_center``: the incumbent theta is scored too."""
-
-    evaluate_center = False
+    """How one generation's scores move theta (whether the incumbent is scored too is the registry's
+    ``scores_center``)."""
 
     def __init__(self, cfg: SearchConfig):
         self.cfg = cfg
@@ -104,8 +103,6 @@ class SearchRule:
 
 
 class HillClimb(SearchRule):
-    evaluate_center = True
-
     def __init__(self, cfg: SearchConfig):
         super().__init__(cfg)
         self.accepted = 0

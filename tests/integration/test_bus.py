@@ -20,8 +20,9 @@ def _wait(pred, timeout=5.0):
 
 def test_malformed_messages_are_counted_and_dropped_never_fatal(router):
     got = []
-    with Bus(router, "test", "learner", 0) as sub, Bus(router, "test", "actor", 0) as pub_bus:
+    with Bus(router, "test", "learner", 0) as sub:
         sub.subscribe(keys.rollouts("test"), "Rollout", lambda k, m: got.append(wire.check_rollout(m)))
+        pub_bus = Bus(router, "test", "actor", 0)  # opened after the subscription: it knows of it at once
         pub = pub_bus.publisher(keys.rollout("test", 0))
         good = wire.Rollout(observations=wire.from_numpy(np.zeros((2, 3), np.float32)),
                             actions=wire.from_numpy(np.zeros(1, np.int64)),
@@ -35,6 +36,7 @@ def test_malformed_messages_are_counted_and_dropped_never_fatal(router):
         pub.put(wire.encode(good))
         assert _wait(lambda: len(got) == 1 and sub.drops.total == 2)
         assert sub.drops.counts == {"undecodable": 1, "bad_rollout": 1}
+        pub_bus.close()
 
 
 def test_a_late_joiner_gets_the_current_weights_from_the_queryable(router):

@@ -45,7 +45,7 @@ def _stuck_actor(bus_cfg, pieces: int, sent: list, done: threading.Event):
 
 
 def test_a_stuck_actors_data_is_dropped_and_counted(tmp_path, endpoint):
-    cfg = RunConfig(run="stale", algo="ppo", steps=6000, actors=1, out=str(tmp_path), env=EnvConfig(id="CartPole-v1"),
+    cfg = RunConfig(run="stale", algo="ppo", steps=6000, actors=1, actor_ids=STUCK + 1, out=str(tmp_path), env=EnvConfig(id="CartPole-v1"),
                     ppo=PPOConfig(hidden=(16,), steps_per_update=256, epochs=2, minibatch_size=64),
                     onpolicy=OnPolicyConfig(max_lag=1, stale="drop"),
                     bus=BusConfig(connect=endpoint, listen=endpoint), eval=EvalConfig(episodes=1))

@@ -70,5 +70,24 @@ def test_samples_per_insert_schedule():
     cfg = DQNConfig(learning_starts=100, updates_per_step=0.5, credit_slack=50)
     assert updates_due(99, cfg) == 0
     assert updates_due(100, cfg) == 0 and updates_due(101, cfg) == 1 and updates_due(301, cfg) == 101
-    assert insert_limit(0, cfg) == 150 and insert_limit(101, cfg) == 100 + math.ceil(101 / 0.5) + 50
-    assert insert_limit(10, DQNConfig(updates_per_step=0)) == 0  # 0 means: never wait
+    assert insert_limit(0, cfg) == 152 and insert_limit(101, cfg) == 100 + math.ceil(102 / 0.5) + 50
+
+
+@pytest.mark.parametrize("ratio", [0.1, 0.25, 0.3, 0.5, 1.0, 2.0, 4.0])
+@pytest.mark.parametrize("slack", [0, 1, 7, 1000])
+@pytest.mark.parametrize("unroll", [1, 8])
+def test_credit_arithmetic_never_wedges(ratio, slack, unroll):
+    """An actor that starts a piece only while inserted < limit, and a learner that does every due
+    update, reach the budget for every ratio and slack, and the ratio holds within the slack."""
+    cfg = DQNConfig(updates_per_step=ratio, credit_slack=slack, learning_starts=20, unroll=unroll)
+    inserted = updates = 0
+    for _ in range(100_000):
+        if inserted >= 2000:
+            break
+        if inserted < insert_limit(updates, cfg):
+            inserted += unroll
+        elif updates_due(inserted, cfg) <= updates:
+            pytest.fail(f"wedged at inserted={inserted}, updates={updates}")
+        updates = updates_due(inserted, cfg)
+        assert inserted <= insert_limit(updates, cfg) + unroll
+    assert inserted >= 2000

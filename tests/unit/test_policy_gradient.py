@@ -59,9 +59,9 @@ def test_truncated_importance_ratios():
     assert torch.allclose(rho, torch.tensor([1.0, 0.25]))
 
 
-def _episode_msg(actor, episode, version, rewards, seq=0, obs_dim=4, terminated=True, logp=-0.69):
+def _episode_msg(actor, episode, version, rewards, seq=0, obs_dim=4, terminated=True, logp=-0.69, offset=0):
     t = len(rewards)
-    return wire.Rollout(actor_id=actor, episode_id=episode, seq=seq, policy_version=version,
+    return wire.Rollout(actor_id=actor, episode_id=episode, seq=seq, policy_version=version, step_offset=offset,
                         observations=wire.from_numpy(np.random.rand(t + 1, obs_dim).astype(np.float32)),
                         actions=wire.from_numpy(np.arange(t, dtype=np.int64) % 2),
                         rewards=wire.from_numpy(np.asarray(rewards, np.float32)),
@@ -116,20 +116,32 @@ def test_stale_data_kept_for_correction_is_weighted_by_truncated_ratios():
 def test_pieces_join_into_episodes_and_a_dropped_piece_discards_its_episode():
     fresh, asm = Freshness(OnPolicyConfig(max_lag=0, stale="drop")), EpisodeAssembler()
 
-    def piece(ep, version, end, seq):
-        msg = _episode_msg(0, ep, version, [1.0, 2.0], seq=seq, terminated=end)
+    def piece(ep, version, end, seq, offset=0):
+        msg = _episode_msg(0, ep, version, [1.0, 2.0], seq=seq, terminated=end, offset=offset)
         return msg, fresh.admit(msg, wire.check_rollout(msg), learner_version=1)
 
     msg, p = piece(0, 1, False, 0)
     assert asm.add(p) is None
-    msg, p = piece(0, 1, True, 1)
+    msg, p = piece(0, 1, True, 1, offset=2)
     whole = asm.add(p)
     assert len(whole) == 4 and whole.rewards.tolist() == [1, 2, 1, 2] and whole.obs.shape == (5, 4)
     msg, p = piece(1, 0, False, 2)  # stale: dropped, so episode 1 cannot be completed
     assert p is None
     asm.drop(0, 1, episode_end=False)
-    msg, p = piece(1, 1, True, 3)
+    msg, p = piece(1, 1, True, 3, offset=2)
     assert asm.add(p) is None and asm.discarded == 1
+
+
+@pytest.mark.parametrize("offsets", [(0, 4), (0, 0, 2), (2,)], ids=["middle lost", "repeated", "first lost"])
+def test_an_episode_with_a_lost_or_repeated_piece_is_discarded_not_spliced(offsets):
+    fresh, asm = Freshness(OnPolicyConfig()), EpisodeAssembler()
+    got = []
+    for i, offset in enumerate(offsets):
+        msg = _episode_msg(0, 7, 0, [1.0, 2.0], seq=i, terminated=i == len(offsets) - 1, offset=offset)
+        got.append(asm.add(fresh.admit(msg, wire.check_rollout(msg), learner_version=0)))
+    assert got == [None] * len(offsets) and asm.discarded == 1
+    msg = _episode_msg(0, 8, 0, [1.0, 2.0], seq=9)  # the next episode is whole again
+    assert len(asm.add(fresh.admit(msg, wire.check_rollout(msg), learner_version=0))) == 2
 
 
 def test_ppo_trains_on_a_full_batch_of_pieces():

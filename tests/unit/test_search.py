@@ -169,7 +169,7 @@ def test_fitness_inbox_rejects_mismatched_scores_with_a_kind(key, msg, kind):
 
 
 def test_search_config_rejects_an_empty_population():
-    with pytest.raises(ConfigError, match="population=0"):
+    with pytest.raises(ConfigError, match="--search.population 0 is out of range"):
         SearchConfig(population=0)
 
 
