@@ -1,7 +1,10 @@
 """What every actor role shares: when it stops, its env, and the one way it asks for weights.
 
-:class:`ActorRole` stops on STOP or FINISHED, or when the learner or the launcher
-leaves the bus, and closes its env at teardown. :func:`fetch_weights` asks the
+:class:`ActorRole` stops on STOP, or when the learner or the launcher leaves the bus,
+and closes its env at teardown. FINISHED does not stop it: after the budget the
+learner's credits (rollout actors) or the absence of new generations (search
+actors) hold it idle until the launcher's STOP, so a FINISHED sent by anyone
+else cannot end a run. :func:`fetch_weights` asks the
 learner's queryable with a bounded wait and backoff.
 
 A query returns at once when no queryable is declared yet (the learner is still
@@ -28,7 +31,7 @@ __all__ = ["ActorRole", "fetch_weights"]
 
 class ActorRole(Role):
     role = "actor"
-    stop_on = (wire.Control.STOP, wire.Control.FINISHED)
+    stop_on = (wire.Control.STOP,)
     stop_when_gone = frozenset({"learner", "launcher"})
 
     def __init__(self, cfg, actor_id: int, weights_timeout: float = 60.0):

@@ -185,8 +185,10 @@ class BusConfig:
 class EvalConfig:
     episodes: int = option(30, "evaluation episodes at the end of training (every reference plays the same seeds)", at_least=1)
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
-    select_every: int = option(0, "the learner scores its greedy policy every this many updates and the "
-                                  "checkpoint keeps the best-scoring weights (0: the checkpoint is the last weights)", at_least=0)
+    select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
+                                     "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "
+                                     "weights; DQN updates about once per env step, REINFORCE and PPO once per "
+                                     "batch, so they need a small value such as 4)", at_least=0)
     select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)", at_least=1)
 
     def __post_init__(self):

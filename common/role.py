@@ -94,6 +94,8 @@ class Role:
         self.stop.set()
 
     def _on_control(self, _key: str, msg) -> None:
+        if msg.role and msg.role != self.role:
+            return
         if msg.command in self.stop_on:
             self.stopped_because = self.stopped_because or wire.Control.Command.Name(msg.command)
             self.stop.set()

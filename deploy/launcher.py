@@ -92,6 +92,8 @@ class _Watch:
         self.learner: dict[str, float] = {}
         self.finished = threading.Event()
         self.cond = threading.Condition()
+        self.checkpoint: Path | None = None
+        self.ignored_finished = 0
 
     def on_alive(self, key: str, alive: bool) -> None:
         with self.cond:
@@ -103,8 +105,13 @@ class _Watch:
             self.learner = dict(msg.values)
 
     def on_control(self, _key: str, msg) -> None:
+        """FINISHED counts only once the learner's checkpoint is there (it is written first): a FINISHED
+        published by anyone else is ignored and counted."""
         if msg.command == wire.Control.FINISHED:
-            self.finished.set()
+            if self.checkpoint is not None and self.checkpoint.exists():
+                self.finished.set()
+            else:
+                self.ignored_finished += 1
 
 
 def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], timeout: float) -> None:
@@ -118,6 +125,21 @@ def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], t
                 missing = sorted(set(who) - watch.alive)
                 raise RunFailed(f"{missing} did not come up on the bus within {timeout:.0f} s")
             watch.cond.wait(0.1)
+
+
+def _which_failed(roles: list[_Role], settle_s: float = 2.0) -> str:
+    """Name the role that failed, not the first one seen gone: when the learner crashes, the actors
+    notice it left and exit cleanly, often before the launcher looks. A role with a non-zero exit code
+    is blamed first (learner, recorder, then actors); the others' states follow."""
+    deadline = time.monotonic() + settle_s
+    while time.monotonic() < deadline and any(r.proc.poll() is None for r in roles):
+        time.sleep(0.1)
+    exited = [r for r in roles if r.proc.poll() is not None]
+    culprit = next((r for r in exited if r.proc.returncode != 0), exited[0])
+    others = ", ".join(f"{r.name} {'exited with code ' + str(r.proc.returncode) if r.proc.poll() is not None else 'running'}"
+                       for r in roles if r is not culprit)
+    return (f"{culprit.name} exited with code {culprit.proc.returncode} before the run finished"
+            f"{' (then: ' + others + ')' if others else ''}\n{culprit.tail()}")
 
 
 def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
@@ -138,6 +160,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
         folder = RunFolder.create(cfg.out, cfg.run)  # only once the router is up: a failed start leaves no folder
         run_dir = folder.root
         folder.config.write_text(dumps_json(cfg))
+        watch.checkpoint = folder.checkpoint
         bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
         bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
         bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)
@@ -153,9 +176,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
             t0 = time.monotonic()
             with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
                 while not watch.finished.wait(0.25):
-                    for r in roles:
-                        if r.proc.poll() is not None:
-                            raise RunFailed(f"{r.name} exited with code {r.proc.returncode}\n{r.tail()}")
+                    if any(r.proc.poll() is not None for r in roles):
+                        raise RunFailed(_which_failed(roles))
                     m = watch.learner
                     bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
                     bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
@@ -167,7 +189,9 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
                 bar.n = cfg.steps
                 bar.refresh()
             train_s = time.monotonic() - t0
-            for a in actors:  # they stop on FINISHED by themselves
+            control.put(wire.encode(wire.Control(command=wire.Control.STOP, role="actor", wall_time=time.time(),
+                                                 reason="budget reached")))  # actors first: the learner
+            for a in actors:                                                  # still counts what they sent
                 if not a.wait(30.0):
                     a.end()
             control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete",

@@ -91,7 +91,8 @@ class Learner(Role):
     def publish_credit(self, force: bool = False) -> None:
         """Tell actors what the learner has and accepts: when that changed (at most every 20 ms), and
         every CREDIT_REPEAT_S regardless, so a lost or forged credit cannot hold actors for long."""
-        state = (self.trainer.insert_limit(), self.env_steps)
+        # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
+        state = (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
         since = time.monotonic() - self.credit_at
         if force or since > CREDIT_REPEAT_S or (state != self.credit_sent and since > 0.02):
             self.credit_sent, self.credit_at = state, time.monotonic()

@@ -74,7 +74,8 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
             if v.values.get("actor/final"):
                 actor_final[v.id] = dict(v.values)
         elif m.type_name == "Control":
-            controls.append(wire.decode("Control", m.data).command)
+            c = wire.decode("Control", m.data)
+            controls.append((c.command, c.role))
 
     assert sorted(actor_final) == [0, 1], "each actor's last metrics message is archived"
     for a in (0, 1):
@@ -90,7 +91,8 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     assert learner["bus/dropped/undecodable"] == 1 and learner["bus/dropped/bad_rollout"] == 1
     assert weights_in_archive == learner["learner/weights_published"] >= 2
     assert learner["learner/env_steps"] >= cfg.steps and learner["learner/updates"] > 0
-    assert controls == [wire.Control.FINISHED, wire.Control.STOP]
+    # the learner's FINISHED, then the launcher's STOP for the actors, then for every role
+    assert controls == [(wire.Control.FINISHED, ""), (wire.Control.STOP, "actor"), (wire.Control.STOP, "")]
     assert '"steps": 3000' in read_metadata(archive)["config"]["json"]
     assert Path(summary["checkpoint"]).is_file()
     # an env without a "stay" action gets random and one constant policy per action as references
