@@ -28,8 +28,10 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from common import keys
 from common.wire import MESSAGE_TYPES
 
-__all__ = ["ArchiveWriter", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
+__all__ = ["RAW_ENCODING", "ArchiveWriter", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
            "summarize", "COMPRESSIONS"]
+
+RAW_ENCODING = "application/octet-stream"  # channels of payloads that did not decode: bytes as they came
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
@@ -78,13 +80,22 @@ class ArchiveWriter:
             self._channels[topic] = channel
         return channel
 
-    def add(self, topic: str, data: bytes, log_time_ns: int | None = None, publish_time_ns: int | None = None) -> None:
-        """Append one message; ``topic`` must be a lanebus data key (its type picks the schema)."""
+    def _raw_channel(self, topic: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._writer.register_channel(topic=topic, message_encoding=RAW_ENCODING, schema_id=0)
+            self._channels[topic] = channel
+        return channel
+
+    def add(self, topic: str, data: bytes, log_time_ns: int | None = None, publish_time_ns: int | None = None,
+            raw: bool = False) -> None:
+        """Append one message; ``topic`` must be a lanebus data key (its type picks the schema), or with
+        ``raw`` any channel name, stored without a schema (payloads that failed to decode)."""
         now = time.time_ns()
         with self._lock:
             if self._finished:
                 raise RuntimeError(f"archive {self.path} is finished")
-            channel = self._channel(topic)
+            channel = self._raw_channel(topic) if raw else self._channel(topic)
             seq = self.counts.get(topic, 0)
             self._writer.add_message(channel_id=channel, log_time=log_time_ns or now,
                                      publish_time=publish_time_ns or log_time_ns or now, data=data, sequence=seq)
@@ -144,7 +155,7 @@ def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[
             if ch is None or (topics is not None and ch.topic not in topics):
                 continue
             schema = schemas.get(ch.schema_id)
-            name = schema.name.rpartition(".")[2] if schema else ""
+            name = schema.name.rpartition(".")[2] if schema else "raw"
             yield ArchivedMessage(ch.topic, name, record.log_time, record.publish_time, record.sequence,
                                   bytes(record.data))
 
@@ -172,7 +183,7 @@ def summarize(path: str | Path) -> ArchiveSummary:
     """Channels with their schema names and message counts, the time span, the metadata names."""
     s = ArchiveSummary(path=str(path))
     for m in read_messages(path):
-        ch = s.channels.setdefault(m.topic, {"schema": f"lanebus.{m.type_name}", "messages": 0, "bytes": 0})
+        ch = s.channels.setdefault(m.topic, {"schema": "none (raw)" if m.type_name == "raw" else f"lanebus.{m.type_name}", "messages": 0, "bytes": 0})
         ch["messages"] += 1
         ch["bytes"] += len(m.data)
         s.messages += 1

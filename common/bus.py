@@ -57,10 +57,18 @@ class DropCounter:
         return sum(self.counts.values())
 
 
+# A role that stalls (SIGSTOP, a long GC, a swapped-out page) up to this long is not given up on:
+# its lease holds, and a reliable BLOCK message waits for its queue instead of closing the link.
+STALL_TOLERANCE_S = 60
+
+
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None) -> zenoh.Config:
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", str(STALL_TOLERANCE_S * 1000))  # ms
+    conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                      str(STALL_TOLERANCE_S * 1_000_000))  # us
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
     if mode != "router":

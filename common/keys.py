@@ -120,3 +120,11 @@ def message_type(key: str) -> str:
     if len(parts) < 3 or parts[0] != ROOT or parts[2] not in _TYPE_OF_SEGMENT:
         raise ValueError(f"not a lanebus data key: {key!r}")
     return _TYPE_OF_SEGMENT[parts[2]]
+
+
+REJECTED_SUFFIX = "#rejected"
+
+
+def rejected_channel(key: str) -> str:
+    """The archive channel (not a bus key) for payloads on ``key`` that failed to decode: raw bytes, no schema."""
+    return key + REJECTED_SUFFIX

@@ -5,6 +5,7 @@
         checkpoint.safetensors  the learner's acting network (safetensors, never pickle)
         config.json             the resolved config every role read
         learner_summary.json    the learner's counters (the learner)
+        recorder_summary.json   what the archive holds per key, rejected payloads, sequence gaps (the recorder)
         summary.json            the learner's counters and the evaluation (the launcher)
         logs/<role>.log         each process's output
 
@@ -18,13 +19,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["RunFolder", "ARCHIVE_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "SUMMARY_NAME"]
+__all__ = ["RunFolder", "ARCHIVE_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "RECORDER_SUMMARY_NAME",
+           "SUMMARY_NAME"]
 
 ARCHIVE_NAME = "archive.mcap"
 CHECKPOINT_NAME = "checkpoint.safetensors"
 CONFIG_NAME = "config.json"
 LEARNER_SUMMARY_NAME = "learner_summary.json"
 SUMMARY_NAME = "summary.json"
+RECORDER_SUMMARY_NAME = "recorder_summary.json"
 
 
 class RunFolder:
@@ -48,6 +51,7 @@ class RunFolder:
     checkpoint = property(lambda self: self.root / CHECKPOINT_NAME)
     config = property(lambda self: self.root / CONFIG_NAME)
     learner_summary = property(lambda self: self.root / LEARNER_SUMMARY_NAME)
+    recorder_summary = property(lambda self: self.root / RECORDER_SUMMARY_NAME)
     summary = property(lambda self: self.root / SUMMARY_NAME)
 
     def log(self, role: str) -> Path:

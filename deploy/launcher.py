@@ -93,6 +93,7 @@ class _Watch:
         self.finished = threading.Event()
         self.cond = threading.Condition()
         self.checkpoint: Path | None = None
+        self.others: dict[str, dict[str, float]] = {}  # the last metrics of every other role
         self.ignored_finished = 0
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -103,6 +104,8 @@ class _Watch:
     def on_metrics(self, _key: str, msg) -> None:
         if msg.role == "learner":
             self.learner = dict(msg.values)
+        else:
+            self.others[f"{msg.role}/{msg.id}"] = dict(msg.values)
 
     def on_control(self, _key: str, msg) -> None:
         """FINISHED counts only once the learner's checkpoint is there (it is written first): a FINISHED
@@ -212,16 +215,60 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
         for r in roles:
             r.end()
     learner_summary = json.loads(folder.learner_summary.read_text())
+    recorder_summary = json.loads(folder.recorder_summary.read_text())
     results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
     summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
                "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
-               "archive": str(folder.archive)}
+               "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
+               "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
+               "ignored_finished": watch.ignored_finished}
     folder.summary.write_text(json.dumps(summary, indent=2))
     out(format_summary(summary))
     return summary
 
 
+def _rejected(learner: dict, others: dict[str, dict], recorder: dict) -> dict[str, dict[str, int]]:
+    """Messages each role refused, by reason: its bus/dropped/<reason> counters; the recorder's undecodable ones."""
+    out = {}
+    for who, values in [("learner/0", learner)] + sorted(others.items()):
+        reasons = {k.split("/", 2)[2]: int(v) for k, v in values.items() if k.startswith("bus/dropped/") and v}
+        if reasons:
+            out[who] = reasons
+    archived = {}
+    for per_reason in recorder.get("rejected", {}).values():
+        for reason, n in per_reason.items():
+            archived[reason] = archived.get(reason, 0) + n
+    if archived:
+        out["recorder/0 (archived raw)"] = archived
+    return out
+
+
+def _archive_check(run: str, learner: dict, recorder: dict) -> dict:
+    """Whether the archive holds every rollout (or fitness score) the learner took in, per actor."""
+    counts, missing = recorder.get("counts", {}), {}
+    for name, value in learner.items():
+        if name.startswith("ingest/rollouts/"):
+            key = keys.rollout(run, int(name.rsplit("/", 1)[1]))
+            if counts.get(key, 0) < value:
+                missing[key] = int(value - counts.get(key, 0))
+    fitness = sum(v for k, v in counts.items() if k.startswith(keys.all_fitness(run)[:-1])
+                  and not k.endswith(keys.REJECTED_SUFFIX))
+    if fitness < learner.get("search/fitness_received", 0):
+        missing["fitness"] = int(learner["search/fitness_received"] - fitness)
+    return {"complete": not missing, "missing": missing, "seq_gaps": recorder.get("seq_gaps", {}),
+            "messages": sum(counts.values())}
+
+
 def format_summary(summary: dict) -> str:
-    return "\n".join([format_eval(summary["eval"]),
-                      f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
-                      f"archive: {summary['archive']}  (lanebus inspect {summary['archive']})"])
+    check = summary.get("archive_check", {})
+    held = ("it holds every rollout the learner received" if check.get("complete")
+            else f"it is MISSING messages the learner received: {check.get('missing')}")
+    lines = [format_eval(summary["eval"]),
+             f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
+             f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
+             f"lanebus inspect {summary['archive']})"]
+    if summary.get("rejected"):
+        lines.append("rejected messages (counted, never used): " + "; ".join(
+            f"{who}: " + ", ".join(f"{k} {v}" for k, v in reasons.items())
+            for who, reasons in summary["rejected"].items()))
+    return "\n".join(lines)

@@ -1,25 +1,34 @@
 """The recorder role: every message on ``lanebus/<run>/**`` into one MCAP archive.
 
 The bytes are stored as they crossed the bus, on a channel named by their key,
-with the protobuf schema of their type registered; the run's resolved config
-is the archive's ``config`` metadata. It stops on a STOP control message (which
-it archives too) or when the launcher leaves, then finishes the file.
+with the protobuf schema of their type registered, so every message under a
+schema decodes: a payload that does not decode as its key's type (or a Rollout
+whose arrays do not hold together) goes, bytes unchanged, to the schema-less
+channel ``<key>#rejected`` instead, and is counted. Nothing is dropped. The
+run's resolved config is the archive's ``config`` metadata; at close the
+recorder adds ``counts`` (messages per channel), ``rejected`` (per key and
+reason) and ``seq_gaps`` (per rollout and fitness key) and writes the same
+into ``recorder_summary.json``. It stops on STOP (which it archives too) or when
+the launcher leaves, then finishes the file.
 
-    counts = run_recorder(cfg, "runs/local/archive.mcap")
+    summary = run_recorder(cfg, "runs/local/archive.mcap")
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
-from common import keys
+from common import keys, wire
 from common.archive import ArchiveWriter
 from common.config import RunConfig
 from common.options import dumps_json
 from common.role import Role
+from common.run_folder import RunFolder
 
 __all__ = ["Recorder", "run_recorder"]
 
@@ -35,26 +44,57 @@ class Recorder(Role):
         super().__init__(cfg, 0)
         self.path, self.compression, self.grace_s, self.ready = Path(path), compression, grace_s, ready
         self.archive: ArchiveWriter | None = None
+        self._lock = threading.Lock()
+        self.rejected: Counter[tuple[str, str]] = Counter()  # (key, reason)
+        self.next_seq: dict[str, int] = {}
+        self.seq_gaps: Counter[str] = Counter()
 
     def setup(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         metadata = {"config": {"json": dumps_json(self.cfg)},
                     "run": {"name": self.cfg.run, "started": str(time.time())}}
-        self.archive = ArchiveWriter(self.path, metadata=metadata, compression=self.compression).__enter__()
+        self.archive = ArchiveWriter(self.path, metadata=metadata, compression=self.compression)
 
     def declare(self) -> None:
         self.bus.subscribe_raw(keys.everything(self.cfg.run), self._on_sample)
 
+    def _check(self, key: str, data: bytes) -> str:
+        """'' if ``data`` decodes as ``key``'s type (and a Rollout holds together), else the reason."""
+        try:
+            msg = wire.decode(keys.message_type(key), data)
+            if isinstance(msg, wire.Rollout):
+                wire.rollout_arrays(msg)
+        except wire.WireError as exc:
+            return exc.kind
+        if isinstance(msg, (wire.Rollout, wire.Fitness)):
+            with self._lock:
+                expected = self.next_seq.get(key, 0)
+                self.seq_gaps[key] += max(int(msg.seq) - expected, 0)
+                self.next_seq[key] = max(expected, int(msg.seq) + 1)
+        return ""
+
     def _on_sample(self, sample) -> None:
         key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
         try:
-            self.archive.add(key, sample.payload.to_bytes())
+            keys.message_type(key)
         except ValueError as exc:  # not a lanebus data key: no schema to store it under
             self.bus.drops.drop("unknown_key", key, str(exc))
+            self.archive.add(keys.rejected_channel(key), data, raw=True)
+            return
+        reason = self._check(key, data)
+        if reason:
+            with self._lock:
+                self.rejected[(key, reason)] += 1
+            self.archive.add(keys.rejected_channel(key), data, raw=True)
+        else:
+            self.archive.add(key, data)
 
     def metrics(self) -> dict[str, float]:
-        return {"recorder/messages": float(sum(self.archive.counts.values())),
-                "recorder/channels": float(len(self.archive.counts))}
+        with self._lock:
+            rejected = float(sum(self.rejected.values()))
+        return {"recorder/messages": float(self.archive.total), "recorder/channels": float(len(self.archive.counts)),
+                "recorder/rejected": rejected}
 
     def loop(self) -> None:
         if self.ready is not None:
@@ -63,18 +103,33 @@ class Recorder(Role):
             self.tick()
         time.sleep(self.grace_s)  # messages already in flight from other roles
 
+    def summary(self) -> dict:
+        with self._lock:
+            rejected: dict[str, dict[str, int]] = {}
+            for (key, reason), n in sorted(self.rejected.items()):
+                rejected.setdefault(key, {})[reason] = n
+            return {"counts": dict(sorted(self.archive.counts.items())), "rejected": rejected,
+                    "seq_gaps": {k: v for k, v in sorted(self.seq_gaps.items()) if v}}
+
     def finish(self) -> dict:
         self.publish_metrics(final=True)
         time.sleep(0.05)  # our own last metrics message, archived too
-        return dict(self.archive.counts)
+        return self.summary()
 
     def teardown(self) -> None:
-        if self.archive is not None:
-            self.archive.__exit__(None, None, None)
-            log.info("recorder wrote %d messages to %s", sum(self.archive.counts.values()), self.path)
+        if self.archive is None:
+            return
+        summary = self.summary()
+        self.archive.add_metadata("counts", {k: str(v) for k, v in summary["counts"].items()})
+        self.archive.add_metadata("rejected", {k: json.dumps(v) for k, v in summary["rejected"].items()})
+        self.archive.add_metadata("seq_gaps", {k: str(v) for k, v in summary["seq_gaps"].items()})
+        self.archive.finish()
+        RunFolder(self.path.parent).recorder_summary.write_text(json.dumps(summary, indent=2))
+        log.info("recorder wrote %d messages to %s", self.archive.total, self.path)
 
 
 def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", grace_s: float = 0.5,
-                 ready: threading.Event | None = None) -> dict[str, int]:
-    """Record until STOP (or the launcher leaves); returns message counts per channel."""
+                 ready: threading.Event | None = None) -> dict:
+    """Record until STOP (or the launcher leaves); returns the archive's summary (counts per channel,
+    rejected payloads, sequence gaps)."""
     return Recorder(cfg, path, compression, grace_s, ready).run()

@@ -60,8 +60,9 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     seqs, versions_used = defaultdict(list), defaultdict(set)
     actor_final, weights_in_archive, controls, bad_archived = {}, 0, [], 0
     for m in read_messages(archive):
-        if m.topic in (keys.rollout("dist", 7), keys.rollout("dist", 8)):
-            bad_archived += 1  # archived as they came, even though no learner could use them
+        if m.topic in (keys.rejected_channel(keys.rollout("dist", 7)), keys.rejected_channel(keys.rollout("dist", 8))):
+            assert m.type_name == "raw"  # archived as they came, on a schema-less channel of their own
+            bad_archived += 1
         elif m.type_name == "Rollout":
             r = wire.decode("Rollout", m.data)
             assert m.topic == keys.rollout("dist", r.actor_id)
