@@ -126,5 +126,17 @@ REJECTED_SUFFIX = "#rejected"
 
 
 def rejected_channel(key: str) -> str:
-    """The archive channel (not a bus key) for payloads on ``key`` that failed to decode: raw bytes, no schema."""
-    return key + REJECTED_SUFFIX
+    """The archive channel (not a bus key) for payloads on ``key`` that were refused: raw bytes, no schema,
+    one channel per message family (``lanebus/<run>/rollout#rejected``), so a flood of made-up ids or
+    keys cannot make an archive of thousands of channels."""
+    parts = str(key).split("/")
+    family = "/".join(parts[:3]) if len(parts) >= 3 and parts[0] == ROOT else f"{ROOT}/unknown"
+    return family + REJECTED_SUFFIX
+
+
+def key_actor_id(key: str) -> int | None:
+    """The actor id at the end of a rollout or fitness key, else None."""
+    parts = str(key).split("/")
+    if len(parts) == 4 and parts[2] in ("rollout", "fitness") and parts[3].isdigit():
+        return int(parts[3])
+    return None

@@ -221,7 +221,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
                "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
                "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
                "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
-               "ignored_finished": watch.ignored_finished}
+               "ignored_finished": watch.ignored_finished, "roles": watch.others}
     folder.summary.write_text(json.dumps(summary, indent=2))
     out(format_summary(summary))
     return summary

@@ -4,10 +4,11 @@ The bytes are stored as they crossed the bus, on a channel named by their key,
 with the protobuf schema of their type registered, so every message under a
 schema decodes: a payload that does not decode as its key's type (or a Rollout
 whose arrays do not hold together) goes, bytes unchanged, to the schema-less
-channel ``<key>#rejected`` instead, and is counted. Nothing is dropped. The
+channel of its family (``lanebus/<run>/rollout#rejected``; so is a rollout or
+fitness key of an actor id the run does not accept) instead, and is counted. Nothing is dropped. The
 run's resolved config is the archive's ``config`` metadata; at close the
-recorder adds ``counts`` (messages per channel), ``rejected`` (per key and
-reason) and ``seq_gaps`` (per rollout and fitness key) and writes the same
+recorder adds ``counts`` (messages per channel), ``rejected`` (per rejected
+channel and reason) and ``seq_gaps`` (per rollout and fitness key) and writes the same
 into ``recorder_summary.json``. It stops on STOP (which it archives too) or when
 the launcher leaves, then finishes the file.
 
@@ -29,6 +30,7 @@ from common.config import RunConfig
 from common.options import dumps_json
 from common.role import Role
 from common.run_folder import RunFolder
+from common.validation import accepted_actor_ids
 
 __all__ = ["Recorder", "run_recorder"]
 
@@ -45,11 +47,12 @@ class Recorder(Role):
         self.path, self.compression, self.grace_s, self.ready = Path(path), compression, grace_s, ready
         self.archive: ArchiveWriter | None = None
         self._lock = threading.Lock()
-        self.rejected: Counter[tuple[str, str]] = Counter()  # (key, reason)
+        self.rejected: Counter[tuple[str, str]] = Counter()  # (archive channel, reason)
         self.next_seq: dict[str, int] = {}
         self.seq_gaps: Counter[str] = Counter()
 
     def setup(self) -> None:
+        self.actor_ids = accepted_actor_ids(self.cfg)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         metadata = {"config": {"json": dumps_json(self.cfg)},
                     "run": {"name": self.cfg.run, "started": str(time.time())}}
@@ -59,7 +62,11 @@ class Recorder(Role):
         self.bus.subscribe_raw(keys.everything(self.cfg.run), self._on_sample)
 
     def _check(self, key: str, data: bytes) -> str:
-        """'' if ``data`` decodes as ``key``'s type (and a Rollout holds together), else the reason."""
+        """'' if ``data`` decodes as ``key``'s type (and a Rollout holds together, from an actor id the
+        run accepts), else the reason."""
+        actor = keys.key_actor_id(key)
+        if actor is not None and actor >= self.actor_ids:
+            return "unknown_actor"
         try:
             msg = wire.decode(keys.message_type(key), data)
             if isinstance(msg, wire.Rollout):
@@ -80,12 +87,14 @@ class Recorder(Role):
             keys.message_type(key)
         except ValueError as exc:  # not a lanebus data key: no schema to store it under
             self.bus.drops.drop("unknown_key", key, str(exc))
+            with self._lock:
+                self.rejected[(keys.rejected_channel(key), "unknown_key")] += 1
             self.archive.add(keys.rejected_channel(key), data, raw=True)
             return
         reason = self._check(key, data)
         if reason:
             with self._lock:
-                self.rejected[(key, reason)] += 1
+                self.rejected[(keys.rejected_channel(key), reason)] += 1
             self.archive.add(keys.rejected_channel(key), data, raw=True)
         else:
             self.archive.add(key, data)

@@ -29,7 +29,9 @@ from typing import Callable
 from common.validation import RolloutLimits, check_rollout_contents
 from common.wire import WireError, check_rollout
 
-__all__ = ["RolloutIngest"]
+__all__ = ["RolloutIngest", "MAX_SEQ_JUMP"]
+
+MAX_SEQ_JUMP = 1000  # pieces an actor's sequence number may skip at once (lost in transit)
 
 
 class RolloutIngest:
@@ -58,6 +60,9 @@ class RolloutIngest:
             if msg.seq < expected:
                 self.out_of_order += 1
                 raise WireError("repeated_seq", f"actor {msg.actor_id} seq {msg.seq}, expected {expected} or later")
+            if msg.seq > expected + MAX_SEQ_JUMP:  # a forged number must not make the real pieces look repeated
+                raise WireError("seq_jump", f"actor {msg.actor_id} seq {msg.seq}, expected {expected} "
+                                            f"(at most {MAX_SEQ_JUMP} ahead)")
             self.gaps += msg.seq - expected
             self.expected[msg.actor_id] = msg.seq + 1
             self.received[msg.actor_id] += 1

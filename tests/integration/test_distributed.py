@@ -60,7 +60,7 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     seqs, versions_used = defaultdict(list), defaultdict(set)
     actor_final, weights_in_archive, controls, bad_archived = {}, 0, [], 0
     for m in read_messages(archive):
-        if m.topic in (keys.rejected_channel(keys.rollout("dist", 7)), keys.rejected_channel(keys.rollout("dist", 8))):
+        if m.topic == keys.rejected_channel(keys.rollout("dist", 7)):
             assert m.type_name == "raw"  # archived as they came, on a schema-less channel of their own
             bad_archived += 1
         elif m.type_name == "Rollout":
