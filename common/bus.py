@@ -24,6 +24,7 @@ import zenoh
 
 from common import keys
 from common.config import BusConfig
+from common.credentials import RunCredentials
 from common.wire import WireError, decode, encode
 
 __all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
@@ -62,8 +63,19 @@ class DropCounter:
 STALL_TOLERANCE_S = 60
 
 
-def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None) -> zenoh.Config:
+def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
+                 credentials: RunCredentials | None = None) -> zenoh.Config:
+    """The session's config. Without ``bus.config_file`` (which then decides everything about auth), a
+    router given ``credentials`` admits only clients that present them, and a client presents the
+    credentials of the run on ``bus.connect`` if this user started it (common/credentials.py)."""
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
+    if not bus.config_file and bus.auth:
+        creds = credentials if mode == "router" else RunCredentials.find(bus.connect)
+        if creds is not None:
+            conf.insert_json5("transport/auth/usrpwd/user", json.dumps(creds.user))
+            conf.insert_json5("transport/auth/usrpwd/password", json.dumps(creds.password))
+            if mode == "router":
+                conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(creds.users_file)))
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(STALL_TOLERANCE_S * 1000))  # ms
@@ -76,13 +88,14 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     return conf
 
 
-def _open(bus: BusConfig, mode: str, listen: str | None) -> zenoh.Session:
+def _open(bus: BusConfig, mode: str, listen: str | None, credentials: RunCredentials | None) -> zenoh.Session:
     try:
-        return zenoh.open(zenoh_config(bus, mode, listen))
+        return zenoh.open(zenoh_config(bus, mode, listen, credentials))
     except zenoh.ZError as exc:
         where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
         hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
-                else "is `lanebus train` (or `lanebus router`) running? pass --bus.connect ENDPOINT")
+                else "is `lanebus train` running there, started by this user (its router admits only "
+                     "clients with the run's credentials)? pass --bus.connect ENDPOINT")
         raise BusError(f"could not {where}: {exc}; {hint}") from None
 
 
@@ -90,10 +103,10 @@ class Bus:
     """A process's Zenoh session, its liveliness token, publishers and decoding subscribers."""
 
     def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
-                 listen: str | None = None, token: bool = True):
+                 listen: str | None = None, token: bool = True, credentials: RunCredentials | None = None):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
-        self.session = _open(bus, mode, listen)
+        self.session = _open(bus, mode, listen, credentials)
         self._declared: list = []
         self._token = None
         if token:

@@ -178,7 +178,11 @@ class SearchConfig:
 class BusConfig:
     connect: str = option(DEFAULT_ENDPOINT, "Zenoh endpoint of the run's router that roles connect to")
     listen: str = option(DEFAULT_ENDPOINT, "`train` only: endpoint its embedded router listens on")
-    config_file: str = option("", "a Zenoh JSON5 config file applied first (TLS, auth, access control)")
+    config_file: str = option("", "a Zenoh JSON5 config file applied first (TLS, auth, access control); with "
+                                  "it, lanebus adds no credentials of its own")
+    auth: bool = option(True, "`train`: its router admits only clients with the run's credentials, made per run "
+                              "and readable only by you (roles and tools you start find them by endpoint); "
+                              "false: anyone who can reach the endpoint may join the run")
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.bus import Bus
 from common.config import RunConfig, auto_actor_count, check_actor_count
+from common.credentials import RunCredentials
 from common.options import dumps_json
 from common.run_folder import RunFolder
 
@@ -159,72 +160,78 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
         roles.append(r)
         return r
 
-    with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen) as bus:
-        folder = RunFolder.create(cfg.out, cfg.run)  # only once the router is up: a failed start leaves no folder
-        run_dir = folder.root
-        folder.config.write_text(dumps_json(cfg))
-        watch.checkpoint = folder.checkpoint
-        bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
-        bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
-        bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)
-        control = bus.publisher(keys.control(cfg.run))
-        out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
-        try:
-            recorder = start("recorder", "record", ["--archive", str(folder.archive)])
-            _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
-            learner = start("learner", "learner", ["--run-dir", str(run_dir)])
-            _wait_alive(watch, [("learner", 0)], roles, start_timeout)
-            actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
-            _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
-            t0 = time.monotonic()
-            with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
-                while not watch.finished.wait(0.25):
-                    if any(r.proc.poll() is not None for r in roles):
-                        raise RunFailed(_which_failed(roles))
-                    m = watch.learner
-                    bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
-                    bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
-                                     "return": f"{m.get('charts/mean_return', float('nan')):.2f}",
-                                     "steps/s": f"{m.get('learner/steps_per_s', 0):.0f}",
-                                     "updates": int(m.get("learner/updates", 0)),
-                                     "version": int(m.get("policy/version", 0))}, refresh=False)
-                    bar.refresh()
-                bar.n = cfg.steps
-                bar.refresh()
-            train_s = time.monotonic() - t0
-            control.put(wire.encode(wire.Control(command=wire.Control.STOP, role="actor", wall_time=time.time(),
-                                                 reason="budget reached")))  # actors first: the learner
-            for a in actors:                                                  # still counts what they sent
-                if not a.wait(30.0):
-                    a.end()
-            control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete",
-                                                 wall_time=time.time())))
-            if not learner.wait(60.0) or learner.failed():
-                raise RunFailed(f"learner did not stop cleanly\n{learner.tail()}")
-            if not recorder.wait(60.0) or recorder.failed():
-                raise RunFailed(f"recorder did not stop cleanly\n{recorder.tail()}")
-        except BaseException:
+    # the router admits only clients with this run's credentials (common/credentials.py)
+    creds = RunCredentials.create(cfg.bus.listen, cfg.run) if cfg.bus.auth and not cfg.bus.config_file else None
+    try:
+        with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen, credentials=creds) as bus:
+            folder = RunFolder.create(cfg.out, cfg.run)  # only once the router is up: a failed start leaves no folder
+            run_dir = folder.root
+            folder.config.write_text(dumps_json(cfg))
+            watch.checkpoint = folder.checkpoint
+            bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
+            bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
+            bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)
+            control = bus.publisher(keys.control(cfg.run))
+            out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
             try:
-                control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
+                recorder = start("recorder", "record", ["--archive", str(folder.archive)])
+                _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
+                learner = start("learner", "learner", ["--run-dir", str(run_dir)])
+                _wait_alive(watch, [("learner", 0)], roles, start_timeout)
+                actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
+                _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
+                t0 = time.monotonic()
+                with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
+                    while not watch.finished.wait(0.25):
+                        if any(r.proc.poll() is not None for r in roles):
+                            raise RunFailed(_which_failed(roles))
+                        m = watch.learner
+                        bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
+                        bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
+                                         "return": f"{m.get('charts/mean_return', float('nan')):.2f}",
+                                         "steps/s": f"{m.get('learner/steps_per_s', 0):.0f}",
+                                         "updates": int(m.get("learner/updates", 0)),
+                                         "version": int(m.get("policy/version", 0))}, refresh=False)
+                        bar.refresh()
+                    bar.n = cfg.steps
+                    bar.refresh()
+                train_s = time.monotonic() - t0
+                control.put(wire.encode(wire.Control(command=wire.Control.STOP, role="actor", wall_time=time.time(),
+                                                     reason="budget reached")))  # actors first: the learner
+                for a in actors:                                                  # still counts what they sent
+                    if not a.wait(30.0):
+                        a.end()
+                control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete",
                                                      wall_time=time.time())))
-                time.sleep(1.0)
-            finally:
-                for r in reversed(roles):
-                    r.end()
-            raise
-        for r in roles:
-            r.end()
-    learner_summary = json.loads(folder.learner_summary.read_text())
-    recorder_summary = json.loads(folder.recorder_summary.read_text())
-    results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
-    summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
-               "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
-               "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
-               "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
-               "ignored_finished": watch.ignored_finished, "roles": watch.others}
-    folder.summary.write_text(json.dumps(summary, indent=2))
-    out(format_summary(summary))
-    return summary
+                if not learner.wait(60.0) or learner.failed():
+                    raise RunFailed(f"learner did not stop cleanly\n{learner.tail()}")
+                if not recorder.wait(60.0) or recorder.failed():
+                    raise RunFailed(f"recorder did not stop cleanly\n{recorder.tail()}")
+            except BaseException:
+                try:
+                    control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
+                                                         wall_time=time.time())))
+                    time.sleep(1.0)
+                finally:
+                    for r in reversed(roles):
+                        r.end()
+                raise
+            for r in roles:
+                r.end()
+        learner_summary = json.loads(folder.learner_summary.read_text())
+        recorder_summary = json.loads(folder.recorder_summary.read_text())
+        results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
+        summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
+                   "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
+                   "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
+                   "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
+                   "ignored_finished": watch.ignored_finished, "roles": watch.others}
+        folder.summary.write_text(json.dumps(summary, indent=2))
+        out(format_summary(summary))
+        return summary
+    finally:
+        if creds is not None:
+            creds.remove()
 
 
 def _rejected(learner: dict, others: dict[str, dict], recorder: dict) -> dict[str, dict[str, int]]:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -108,7 +109,9 @@ def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
                       lambda _k, m: progress.__setitem__("steps", m.values.get("learner/env_steps", 0.0)))
         while progress["steps"] < 3000 and time.monotonic() < deadline + 120:  # training is under way
             time.sleep(0.1)
-        put = bus.session.put
+        def put(key, data):  # reliable and blocking, as the run's own publishers: the count is exact
+            bus.session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
+
         # the table, one by one
         r0 = keys.rollout(RUN, 0)
         table = [
