@@ -110,9 +110,13 @@ class OnPolicyConfig:
     """What REINFORCE and PPO share: data freshness and the acting side."""
 
     max_lag: int = option(0, "data more than this many policy versions behind the learner is stale", at_least=0)
-    stale: str = option("correct", "stale data: drop it (and count it), or keep it and weight it by truncated "
-                        "importance ratios (V-trace style)", choices=("drop", "correct"))
-    rho_clip: float = option(1.0, "'correct': importance ratios pi/mu are truncated at this value", above=0)
+    stale: str = option("correct", "stale data (judged when a piece arrives and again when REINFORCE uses an "
+                        "episode that waited): 'drop' it and count it; 'correct' keep it, and REINFORCE weights "
+                        "its steps by truncated importance ratios (V-trace style); PPO always takes its clipped "
+                        "ratio against the behaviour log-probabilities, which is its correction, so for PPO "
+                        "'correct' means keep", choices=("drop", "correct"))
+    rho_clip: float = option(1.0, "REINFORCE, 'correct': importance ratios pi/mu are truncated at this value "
+                                  "(PPO clips its ratio at ppo.clip instead)", above=0)
     unroll: int = option(0, "transitions per rollout message (0: whole episodes)", at_least=0)
 
     def __post_init__(self):
