@@ -26,14 +26,17 @@ from learning_curves import plot_runs  # noqa: E402
 
 from actors.evaluate import EvalResult, compare  # noqa: E402
 
-# name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps)
+# name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps). The long DQN
+# runs keep their last weights (--eval.select-every 0), as they did when the README's table was measured.
 EXPERIMENTS = {
     "default": {algo: ["--algo", algo] for algo in ("dqn", "reinforce", "ppo", "hillclimb", "es")},
     "long": {
-        "dqn-20k": ["--algo", "dqn", "--steps", "20000"],
-        "dqn-20k-g09": ["--algo", "dqn", "--steps", "20000", "--dqn.gamma", "0.9"],
-        "dqn-20k-double": ["--algo", "dqn", "--steps", "20000", "--dqn.double", "true"],
-        "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--env.observation", "occupancy"],
+        "dqn-20k": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0"],
+        "dqn-20k-g09": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0", "--dqn.gamma", "0.9"],
+        "dqn-20k-double": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0", "--dqn.double", "true"],
+        "dqn-20k-n3": ["--algo", "dqn", "--steps", "20000", "--dqn.n-step", "3", "--eval.select-every", "0"],
+        "dqn-20k-sel": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "2000", "--eval.select-episodes", "10"],
+        "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0", "--env.observation", "occupancy"],
         "dqn-40k": ["--config", "deploy/configs/lane_switch_dqn.toml"],
         "ppo-50k": ["--algo", "ppo", "--steps", "50000"],
         "ppo-50k-b": ["--algo", "ppo", "--steps", "50000", "--ppo.gamma", "0.9", "--ppo.entropy-coef", "0.01",
