@@ -24,7 +24,7 @@ import zenoh
 
 from common import keys
 from common.config import BusConfig
-from common.credentials import RunCredentials
+from common.credentials import Credential, RunCredentials, access_control
 from common.wire import WireError, decode, encode
 
 __all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
@@ -64,18 +64,22 @@ STALL_TOLERANCE_S = 60
 
 
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
-                 credentials: RunCredentials | None = None) -> zenoh.Config:
-    """The session's config. Without ``bus.config_file`` (which then decides everything about auth), a
-    router given ``credentials`` admits only clients that present them, and a client presents the
-    credentials of the run on ``bus.connect`` if this user started it (common/credentials.py)."""
+                 credentials: RunCredentials | Credential | None = None) -> zenoh.Config:
+    """The session's config. Without ``bus.config_file`` (which then decides everything about auth): a router
+    given the run's ``credentials`` admits only their two users, with their access control; a client
+    presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py)."""
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
     if not bus.config_file and bus.auth:
-        creds = credentials if mode == "router" else RunCredentials.find(bus.connect)
-        if creds is not None:
-            conf.insert_json5("transport/auth/usrpwd/user", json.dumps(creds.user))
-            conf.insert_json5("transport/auth/usrpwd/password", json.dumps(creds.password))
-            if mode == "router":
-                conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(creds.users_file)))
+        if mode == "router" and isinstance(credentials, RunCredentials):
+            who = credentials.role
+            conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(credentials.users_file)))
+            conf.insert_json5("access_control", json.dumps(access_control(
+                keys.run_prefix(credentials.run), credentials.role.user, credentials.monitor.user)))
+        else:
+            who = credentials if isinstance(credentials, Credential) else RunCredentials.find(bus.connect)
+        if who is not None:
+            conf.insert_json5("transport/auth/usrpwd/user", json.dumps(who.user))
+            conf.insert_json5("transport/auth/usrpwd/password", json.dumps(who.password))
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(STALL_TOLERANCE_S * 1000))  # ms
@@ -88,7 +92,7 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     return conf
 
 
-def _open(bus: BusConfig, mode: str, listen: str | None, credentials: RunCredentials | None) -> zenoh.Session:
+def _open(bus: BusConfig, mode: str, listen: str | None, credentials) -> zenoh.Session:
     try:
         return zenoh.open(zenoh_config(bus, mode, listen, credentials))
     except zenoh.ZError as exc:
@@ -103,7 +107,8 @@ class Bus:
     """A process's Zenoh session, its liveliness token, publishers and decoding subscribers."""
 
     def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
-                 listen: str | None = None, token: bool = True, credentials: RunCredentials | None = None):
+                 listen: str | None = None, token: bool = True,
+                 credentials: RunCredentials | Credential | None = None):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
         self.session = _open(bus, mode, listen, credentials)

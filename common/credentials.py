@@ -1,14 +1,21 @@
-"""Per-run bus credentials: who may join a local run's router.
+"""Per-run bus credentials and access control: who may join a local run's router, and what they may send.
 
-``lanebus train`` makes a user name and a random password for each run and its
-embedded router admits only Zenoh clients that present them (Zenoh's own
-usrpwd authentication). They are kept in a file only the user who started the
-run can read, found by the router's endpoint, so every role it starts, and any
-monitor or tool that user starts against the same endpoint, joins with no
-flags; anyone else cannot open a session at all. The file goes when the run ends.
+``lanebus train`` makes two users per run, each with a random password, and its
+embedded router admits only Zenoh clients that present one of them (Zenoh's
+usrpwd authentication), with access control on top:
 
-    creds = RunCredentials.create("tcp/127.0.0.1:7450", run="local")   # the launcher
-    found = RunCredentials.find("tcp/127.0.0.1:7450")                   # any role or tool
+- the **role** user (the recorder, learner and actors the launcher starts; they get
+  its file through ``$LANEBUS_ROLE_CREDENTIALS``) may publish data, but not on the
+  run's ``control`` key: only the launcher, which is the router itself, can stop a run;
+- the **monitor** user (any tool the same user starts against the endpoint finds
+  it with no flags) may subscribe and query, and publish nothing.
+
+Both files are readable only by the user who started the run, found by the
+router's endpoint, and removed when the run ends. Anyone else cannot open a
+session at all.
+
+    run = RunCredentials.create("tcp/127.0.0.1:7450", run="local")   # the launcher
+    found = RunCredentials.find("tcp/127.0.0.1:7450")                 # a role (role user) or a tool (monitor)
 """
 
 from __future__ import annotations
@@ -20,7 +27,9 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["RunCredentials", "credentials_dir"]
+__all__ = ["RunCredentials", "Credential", "credentials_dir", "ROLE_CREDENTIALS_ENV", "access_control"]
+
+ROLE_CREDENTIALS_ENV = "LANEBUS_ROLE_CREDENTIALS"  # the role user's file, set by the launcher for its roles
 
 
 def credentials_dir() -> Path:
@@ -43,44 +52,93 @@ def _write_private(path: Path, text: str) -> None:
 
 
 @dataclass(frozen=True)
-class RunCredentials:
-    endpoint: str
-    run: str
+class Credential:
+    """One Zenoh usrpwd identity."""
+
     user: str
     password: str
 
+
+def access_control(run_prefix: str, role_user: str, monitor_user: str) -> dict:
+    """Zenoh's ``access_control`` section: roles may not publish on ``<run>/control``; monitors publish nothing."""
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": [
+            {"id": "control-is-the-launchers", "messages": ["put", "delete"], "flows": ["ingress"],
+             "permission": "deny", "key_exprs": [f"{run_prefix}/control"]},
+            {"id": "read-only", "messages": ["put", "delete", "liveliness_token", "declare_queryable"],
+             "flows": ["ingress"], "permission": "deny", "key_exprs": ["**"]},
+        ],
+        "subjects": [{"id": "roles", "usernames": [role_user]}, {"id": "monitors", "usernames": [monitor_user]}],
+        "policies": [{"rules": ["control-is-the-launchers"], "subjects": ["roles"]},
+                     {"rules": ["read-only"], "subjects": ["monitors"]}],
+    }
+
+
+@dataclass(frozen=True)
+class RunCredentials:
+    endpoint: str
+    run: str
+    role: Credential
+    monitor: Credential
+
+    @staticmethod
+    def _paths(endpoint: str) -> tuple[Path, Path, Path]:
+        stem = credentials_dir() / _stem(endpoint)
+        return stem.with_suffix(".monitor.json"), stem.with_suffix(".role.json"), stem.with_suffix(".users")
+
     @property
-    def path(self) -> Path:
-        return credentials_dir() / f"{_stem(self.endpoint)}.json"
+    def monitor_file(self) -> Path:
+        return self._paths(self.endpoint)[0]
+
+    @property
+    def role_file(self) -> Path:
+        return self._paths(self.endpoint)[1]
 
     @property
     def users_file(self) -> Path:
         """The router's dictionary of admitted ``user:password`` lines."""
-        return credentials_dir() / f"{_stem(self.endpoint)}.users"
+        return self._paths(self.endpoint)[2]
 
     @classmethod
     def create(cls, endpoint: str, run: str) -> "RunCredentials":
-        creds = cls(endpoint, run, f"lanebus-{run}", secrets.token_urlsafe(24))
+        creds = cls(endpoint, run, Credential(f"lanebus-{run}-role", secrets.token_urlsafe(24)),
+                    Credential(f"lanebus-{run}-monitor", secrets.token_urlsafe(24)))
         folder = credentials_dir()
         folder.mkdir(parents=True, exist_ok=True)
         os.chmod(folder, 0o700)
-        _write_private(creds.path, json.dumps({"endpoint": endpoint, "run": run, "user": creds.user,
-                                               "password": creds.password}))
-        _write_private(creds.users_file, f"{creds.user}:{creds.password}\n")
+        for path, who in ((creds.monitor_file, creds.monitor), (creds.role_file, creds.role)):
+            _write_private(path, json.dumps({"endpoint": endpoint, "run": run, "user": who.user,
+                                             "password": who.password}))
+        _write_private(creds.users_file, "".join(f"{c.user}:{c.password}\n" for c in (creds.role, creds.monitor)))
         return creds
 
-    @classmethod
-    def find(cls, endpoint: str) -> "RunCredentials | None":
-        """The credentials of the run whose router listens on ``endpoint``, if this user started it."""
-        path = credentials_dir() / f"{_stem(endpoint)}.json"
+    @staticmethod
+    def find(endpoint: str) -> Credential | None:
+        """What this process presents to the router on ``endpoint``: the role user if the launcher started it
+        (``$LANEBUS_ROLE_CREDENTIALS``), else the run's monitor user if this user started the run, else None."""
+        role = os.environ.get(ROLE_CREDENTIALS_ENV)
+        for path in ([Path(role)] if role else []) + [RunCredentials._paths(endpoint)[0]]:
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            if data.get("endpoint") == endpoint:
+                return Credential(data["user"], data["password"])
+        return None
+
+    @staticmethod
+    def load_role(endpoint: str) -> Credential | None:
+        """The role user of the run on ``endpoint`` (what the launcher hands its roles), if this user started it."""
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(RunCredentials._paths(endpoint)[1].read_text())
         except (OSError, ValueError):
             return None
-        return cls(data["endpoint"], data["run"], data["user"], data["password"])
+        return Credential(data["user"], data["password"])
 
     def remove(self) -> None:
-        for p in (self.path, self.users_file):
+        for p in (self.monitor_file, self.role_file, self.users_file):
             try:
                 p.unlink()
             except FileNotFoundError:

@@ -15,7 +15,7 @@ import re
 
 __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
-    "all_metrics", "credit", "control", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
+    "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name",
 ]
 
@@ -29,6 +29,7 @@ _TYPE_OF_SEGMENT = {
     "metrics": "Metrics",
     "credit": "Credit",
     "control": "Control",
+    "status": "Control",
     "generation": "Generation",
     "fitness": "Fitness",
 }
@@ -79,6 +80,11 @@ def credit(run: str) -> str:
 
 def control(run: str) -> str:
     return f"{run_prefix(run)}/control"
+
+
+def status(run: str) -> str:
+    """The learner's FINISHED (a Control): on its own key, since only the launcher may publish on control."""
+    return f"{run_prefix(run)}/status"
 
 
 def generation(run: str) -> str:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -27,7 +28,7 @@ from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.bus import Bus
 from common.config import RunConfig, auto_actor_count, check_actor_count
-from common.credentials import RunCredentials
+from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 from common.options import dumps_json
 from common.run_folder import RunFolder
 
@@ -54,10 +55,10 @@ def _die_with_parent() -> None:
 
 
 class _Role:
-    def __init__(self, name: str, argv: list[str], log_path: Path):
+    def __init__(self, name: str, argv: list[str], log_path: Path, env: dict | None = None):
         self.name, self.log_path = name, log_path
         self._log = open(log_path, "wb")
-        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                      preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
 
     def failed(self) -> bool:
@@ -156,7 +157,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
     out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
 
     def start(name: str, role: str, extra: list[str]) -> _Role:
-        r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name))
+        env = {**os.environ, ROLE_CREDENTIALS_ENV: str(creds.role_file)} if creds is not None else None
+        r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name), env)
         roles.append(r)
         return r
 
@@ -170,7 +172,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
             watch.checkpoint = folder.checkpoint
             bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
             bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
-            bus.subscribe(keys.control(cfg.run), "Control", watch.on_control)
+            bus.subscribe(keys.status(cfg.run), "Control", watch.on_control)
             control = bus.publisher(keys.control(cfg.run))
             out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
             try:

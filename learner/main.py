@@ -67,7 +67,7 @@ class Learner(Role):
         run, bus = self.cfg.run, self.bus
         self.weights_pub = bus.publisher(keys.weights(run))
         self.credit_pub = bus.publisher(keys.credit(run))
-        self.control_pub = bus.publisher(keys.control(run))
+        self.status_pub = bus.publisher(keys.status(run))
         bus.serve(keys.weights(run), lambda: self.current_weights)
         bus.subscribe(keys.rollouts(run), "Rollout", self.ingest.on_message)
         bus.watch_alive(keys.all_alive(run), self._on_alive)
@@ -151,7 +151,7 @@ class Learner(Role):
                         {"algo": t.algo, "version": t.version, "updates": t.updates, "env_steps": self.env_steps,
                          "config": to_dict(self.cfg), "selected": "best" if best else "final",
                          "selected_updates": sel.best_updates if best else t.updates})
-        self.control_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
+        self.status_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
                                                       reason=f"budget of {self.cfg.steps} env steps reached")))
 
     def loop(self) -> None:

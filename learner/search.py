@@ -83,7 +83,7 @@ class SearchLearner(Role):
         run, bus = self.cfg.run, self.bus
         self.weights_pub = bus.publisher(keys.weights(run))
         self.generation_pub = bus.publisher(keys.generation(run))
-        self.control_pub = bus.publisher(keys.control(run))
+        self.status_pub = bus.publisher(keys.status(run))
         bus.serve(keys.weights(run), lambda: self.current_weights)
         bus.serve(keys.generation(run), lambda: self.current_generation)  # late joiners: where we are
         bus.subscribe(keys.all_fitness(run), "Fitness", self.inbox.on_message)
@@ -164,7 +164,7 @@ class SearchLearner(Role):
         save_checkpoint(self.folder.checkpoint, self.net.state_dict(),
                         {"algo": self.cfg.algo, "version": version, "updates": version,
                          "env_steps": self.inbox.stats()["env_steps"], "config": to_dict(self.cfg)})
-        self.control_pub.put(wire.encode(wire.Control(
+        self.status_pub.put(wire.encode(wire.Control(
             command=wire.Control.FINISHED, wall_time=time.time(),
             reason=f"budget of {self.cfg.steps} env steps reached after {version} generations")))
 

@@ -1,12 +1,11 @@
-"""Issue 8's attack, as a test: an outside Zenoh client that knows the schema throws, during a CartPole DQN
-run, every well-formed malicious message of the issue's table and 10,000+ random and mutated payloads at every
-key the learner, the actors and the recorder subscribe to. No role crashes, each rejection is counted by
-reason, the run still learns as an untouched one does (the CartPole DQN test's >= 400), nothing the real
-actor sent is lost, and every message under a protobuf schema in the archive decodes with
+"""Issue 8's attack, as a test: a client that knows the schema and holds the run's role credentials (an
+insider: without them it could not even connect, see tests/integration/test_auth.py) throws, during a
+CartPole DQN run, every well-formed malicious message of the issue's table, STOP and FINISHED included, and
+10,000+ random and mutated payloads at every key the learner, the actors and the recorder subscribe to. No
+role crashes, each rejection is counted by reason (the router's access control refuses whatever it sends on
+the control key), the run still learns as an untouched one does (the CartPole DQN test's >= 400), nothing the
+real actor sent is lost, and every message under a protobuf schema in the archive decodes with
 mcap-protobuf-support alone.
-
-A STOP is the one message this client leaves out: anyone who can publish on the run's bus may stop it
-(README, "What is protected"); a mutated Control that decodes as STOP is skipped.
 """
 
 import json
@@ -24,8 +23,9 @@ from mcap_protobuf.decoder import DecoderFactory
 
 import deploy
 from common import keys, wire
-from common.archive import RAW_ENCODING
+from common.archive import RAW_ENCODING, read_messages
 from common.bus import Bus, BusError
+from common.credentials import RunCredentials
 from common.config import BusConfig
 from common.networks import q_network
 from common.weights import to_message
@@ -60,7 +60,8 @@ def _templates():
         keys.weights(RUN): _weights(1),
         keys.credit(RUN): wire.Credit(insert_limit=1, inserted=10, received={0: 5}),
         keys.control(RUN): wire.Control(command=wire.Control.NONE, reason="fuzz"),
-        keys.metrics(RUN, "learner", 0): wire.Metrics(role="learner", id=0, values={"learner/env_steps": 1.0}),
+        keys.status(RUN): wire.Control(command=wire.Control.NONE, reason="fuzz"),
+        keys.metrics(RUN, "learner", 0): wire.Metrics(role="learner", id=0, values={"learner/updates": 1.0}),
         keys.generation(RUN): gen,
         keys.fitness(RUN, 0): wire.Fitness(actor_id=0, generation=1, perturbation=1, sign=1, episode_return=1.0,
                                            env_steps=10),
@@ -84,20 +85,15 @@ def _mutate(rng, data: bytes) -> bytes:
     return bytes(b)
 
 
-def _is_stop(key: str, data: bytes) -> bool:
-    if key != keys.control(RUN):
-        return False
-    try:
-        return wire.decode("Control", data).command == wire.Control.STOP
-    except wire.WireError:
-        return False
-
-
 def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
     deadline = time.monotonic() + 120
     while True:
+        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
         try:
-            bus = Bus(bus_cfg, RUN, "intruder", 0, token=False)
+            if role is None:
+                raise BusError("no run yet")
+            bus = Bus(bus_cfg, RUN, "intruder", 0, token=False,  # an insider: the role user's rights
+                      credentials=role)
             break
         except BusError:
             if time.monotonic() > deadline:
@@ -107,8 +103,10 @@ def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
     with bus:
         bus.subscribe(keys.metrics(RUN, "learner", 0), "Metrics",
                       lambda _k, m: progress.__setitem__("steps", m.values.get("learner/env_steps", 0.0)))
-        while progress["steps"] < 3000 and time.monotonic() < deadline + 120:  # training is under way
+        while progress["steps"] < 1000 and time.monotonic() < deadline + 120:  # training is under way
             time.sleep(0.1)
+        at_start = progress["steps"]
+
         def put(key, data):  # reliable and blocking, as the run's own publishers: the count is exact
             bus.session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -122,7 +120,9 @@ def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
             (r0, _rollout(seq=10**6 + 3, t=1_000_000)),                          # a 32 MB piece
             (keys.weights(RUN), _weights(2**62, names_ok=False)),
             (keys.weights(RUN), _weights(10**9, nan=True)),
-            (keys.control(RUN), wire.Control(command=wire.Control.FINISHED, reason="forged")),
+            (keys.control(RUN), wire.Control(command=wire.Control.STOP, reason="forged")),  # refused by the router
+            (keys.control(RUN), wire.Control(command=wire.Control.STOP, role="actor", reason="forged")),
+            (keys.status(RUN), wire.Control(command=wire.Control.FINISHED, reason="forged")),
         ]
         for key, msg in table:
             put(key, wire.encode(msg))
@@ -130,18 +130,15 @@ def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
             put(keys.rollout(RUN, actor), wire.encode(_rollout(actor=actor)))
         rng = np.random.default_rng(0)
         templates = [(k, wire.encode(m)) for k, m in _templates().items()]
-        sent = skipped = 0
+        sent = 0
         while sent < PAYLOADS:
             key, good = templates[sent % len(templates)]
             data = rng.bytes(int(rng.integers(0, 600))) if rng.random() < 0.4 else _mutate(rng, good)
-            if _is_stop(key, data):
-                skipped += 1
-                continue
             put(key, data)
             sent += 1
             if sent % 500 == 0:
-                time.sleep(0.05)  # let the run breathe: this is an attack on correctness, not on bandwidth
-        report.update(sent=sent, skipped_stops=skipped, table=len(table), ids=20_000)
+                time.sleep(0.02)  # let the run breathe: this is an attack on correctness, not on bandwidth
+        report.update(sent=sent, table=len(table), ids=20_000, steps_at_start_and_end=(at_start, progress["steps"]))
     done.set()
 
 
@@ -158,6 +155,7 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     attacker.join(30)
     assert res.returncode == 0, res.stderr[-4000:]
     assert done.is_set() and report["sent"] == PAYLOADS, report
+    assert report["steps_at_start_and_end"][1] < 40_000, report  # the whole attack hit a run in training
     (run_dir,) = tmp_path.glob(f"{RUN}-*")
     summary = json.loads((run_dir / "summary.json").read_text())
     learner = summary["learner"]
@@ -169,6 +167,9 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     assert dropped.get("piece_too_long", 0) + dropped.get("bad_shape", 0) >= 1, dropped
     assert dropped.get("unknown_actor", 0) >= 20_000, dropped
     assert summary["ignored_finished"] >= 1  # the forged FINISHED changed nothing
+    assert learner["learner/finished"] == 1  # and the forged STOPs never reached anyone: the run ran to its budget
+    assert not any(m.topic == keys.control(RUN) and m.type_name == "Control" and b"forged" in m.data
+                   for m in read_messages(run_dir / "archive.mcap"))
     actor = summary["rejected"].get("actor/0", {})
     assert actor.get("bad_version", 0) >= 2, summary["rejected"]  # the two forged versions, 2**62 and 10**9
     # the real actor's pieces all arrived and were used: no forged number made them look repeated

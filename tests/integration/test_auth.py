@@ -1,4 +1,5 @@
-"""A run's router admits only clients with the run's credentials; the user who started it joins with no flags."""
+"""A run's router admits only its two users: roles may publish data but not control, monitors publish nothing;
+the user who started the run joins with no flags; anyone else cannot open a session."""
 
 import os
 import stat
@@ -12,20 +13,30 @@ from common.config import BusConfig
 from common.credentials import RunCredentials
 
 
+def _wait(pred, timeout=3.0):
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return pred()
+
+
 @pytest.fixture
 def creds_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))
     return tmp_path / "creds"
 
 
-def test_only_clients_with_the_runs_credentials_get_in(endpoint, creds_dir):
+def test_who_may_join_and_what_they_may_send(endpoint, creds_dir):
     cfg = BusConfig(connect=endpoint, listen=endpoint)
     creds = RunCredentials.create(endpoint, "sealed")
-    assert stat.S_IMODE(os.stat(creds.path).st_mode) == 0o600 and stat.S_IMODE(os.stat(creds_dir).st_mode) == 0o700
-    got = []
-    with Bus(cfg, "sealed", "launcher", 0, mode="router", listen=endpoint, credentials=creds):
-        with Bus(cfg, "sealed", "learner", 0) as insider:  # finds the credentials by endpoint: no flags
-            insider.subscribe(keys.control("sealed"), "Control", lambda _k, m: got.append(m.reason))
+    for path in (creds.role_file, creds.monitor_file, creds.users_file):
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    assert stat.S_IMODE(os.stat(creds_dir).st_mode) == 0o700
+    control, data = [], []
+    with Bus(cfg, "sealed", "launcher", 0, mode="router", listen=endpoint, credentials=creds) as launcher:
+        with Bus(cfg, "sealed", "learner", 0, credentials=RunCredentials.load_role(endpoint)) as role:
+            role.subscribe(keys.control("sealed"), "Control", lambda _k, m: control.append(m.reason))
+            role.subscribe(keys.weights("sealed"), "Weights", lambda _k, m: data.append(m.version))
             with pytest.raises(BusError, match="credentials"):  # presents none
                 Bus(BusConfig(connect=endpoint, auth=False), "sealed", "intruder", 0)
             (creds_dir / "elsewhere").mkdir()
@@ -33,13 +44,21 @@ def test_only_clients_with_the_runs_credentials_get_in(endpoint, creds_dir):
             with pytest.raises(BusError):
                 Bus(cfg, "sealed", "intruder", 1)
             os.environ["LANEBUS_CREDENTIALS_DIR"] = str(creds_dir)
-            with Bus(cfg, "sealed", "monitor", 0) as monitor:
-                pub = monitor.publisher(keys.control("sealed"))
+            with Bus(cfg, "sealed", "monitor", 0, token=False) as monitor, \
+                    Bus(cfg, "sealed", "actor", 0, credentials=RunCredentials.load_role(endpoint)) as actor:
+                seen = []
+                monitor.subscribe(keys.weights("sealed"), "Weights", lambda _k, m: seen.append(m.version))
                 time.sleep(0.3)
-                pub.put(wire.encode(wire.Control(reason="hello from the same user")))
-                deadline = time.monotonic() + 5
-                while not got and time.monotonic() < deadline:
-                    time.sleep(0.05)
-    assert got == ["hello from the same user"]
+                actor.publisher(keys.weights("sealed")).put(wire.encode(wire.Weights(version=1)))  # a role: data
+                actor.publisher(keys.control("sealed")).put(wire.encode(wire.Control(command=wire.Control.STOP,
+                                                                                      reason="role")))
+                monitor.publisher(keys.weights("sealed")).put(wire.encode(wire.Weights(version=2)))  # read-only
+                monitor.publisher(keys.control("sealed")).put(wire.encode(wire.Control(reason="monitor")))
+                launcher.publisher(keys.control("sealed")).put(wire.encode(wire.Control(reason="launcher")))
+                assert _wait(lambda: control and data and seen)
+                time.sleep(0.5)
+    assert control == ["launcher"]  # only the launcher (the router itself) reaches the control key
+    # the monitor sees the run's data, and what it sends reaches nobody (only its own session, locally)
+    assert data == [1] and 1 in seen
     creds.remove()
-    assert RunCredentials.find(endpoint) is None
+    assert RunCredentials.find(endpoint) is None and RunCredentials.load_role(endpoint) is None

@@ -15,6 +15,7 @@ import numpy as np
 
 from common import keys, wire
 from common.bus import Bus, BusError
+from common.credentials import RunCredentials
 from common.archive import read_messages, read_metadata
 from common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
 from deploy.launcher import train
@@ -25,8 +26,12 @@ def _inject_bad_rollouts(bus_cfg, done: threading.Event):
     learner_up = threading.Event()
     deadline = time.monotonic() + 60
     while True:  # the run's router is not up until train() has started
+        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
         try:
-            bus = Bus(bus_cfg, "dist", "intruder", 0, token=False)
+            if role is None:
+                raise BusError("no run yet")
+            bus = Bus(bus_cfg, "dist", "intruder", 0, token=False,  # a client with the role user's rights
+                      credentials=role)
             break
         except BusError:
             if time.monotonic() > deadline:

@@ -8,6 +8,7 @@ import numpy as np
 from common import keys, wire
 from common.archive import read_messages
 from common.bus import Bus, BusError
+from common.credentials import RunCredentials
 from common.config import BusConfig, EnvConfig, EvalConfig, OnPolicyConfig, PPOConfig, RunConfig
 from deploy.launcher import train
 
@@ -18,8 +19,11 @@ def _stuck_actor(bus_cfg, pieces: int, sent: list, done: threading.Event):
     """Joins the run as actor 7 and keeps sending well-formed episodes made by policy version 0."""
     deadline = time.monotonic() + 60
     while True:
+        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
         try:
-            bus = Bus(bus_cfg, "stale", "actor", STUCK)
+            if role is None:
+                raise BusError("no run yet")
+            bus = Bus(bus_cfg, "stale", "actor", STUCK, credentials=role)
             break
         except BusError:
             if time.monotonic() > deadline:

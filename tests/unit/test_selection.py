@@ -30,7 +30,8 @@ def test_the_checkpoint_keeps_the_best_scoring_weights_not_the_last():
     assert sel.metrics()["select/scores"] == 3 and sel.metrics()["select/best_updates"] == 20
 
 
-def test_selection_is_off_by_default():
-    sel = BestWeights(make_env(EnvConfig(id="CartPole-v1")), EvalConfig())
+def test_selection_is_on_by_default_and_off_with_zero():
+    assert EvalConfig().select_every == 1000 and EvalConfig().select_episodes == 5
+    sel = BestWeights(make_env(EnvConfig(id="CartPole-v1")), EvalConfig(select_every=0))
     assert not sel.maybe_score(10**6, q_network((4,), 2, (4,)), force=True) and sel.best_state is None
     assert sel.metrics() == {}
