@@ -36,8 +36,10 @@ class EnvConfig:
                           "speed reward (the task); 'uniform' highway-env's stock traffic and reward with the "
                           "cruise-controlled ego; 'stock' highway-env's own ego without cruise control",
                           choices=("mixed", "uniform", "stock"))
-    observation: str = option("kinematics", "lane switching observation: K closest cars, or an occupancy grid",
-                              choices=("kinematics", "occupancy"))
+    observation: str = option("kinematics", "lane switching observation: 'kinematics' of the K closest cars, an "
+                              "'occupancy' grid, or 'lanes': the nearest car ahead and behind in the ego's lane "
+                              "and each lane beside it (gaps to 150 m, relative speeds)",
+                              choices=("kinematics", "occupancy", "lanes"))
     vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds "
                               "(the ego included)", at_least=1)
     actions: str = option("lateral", "lane switching actions: 'lateral' = left, stay, right; 'primitives' = "

@@ -28,7 +28,9 @@ import functools
 
 import numpy as np
 from highway_env import utils
+from gymnasium import spaces
 from highway_env.envs.common.action import DiscreteMetaAction
+from highway_env.envs.common.observation import ObservationType, observation_factory
 from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
@@ -36,7 +38,7 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
 
-__all__ = ["CruiseControlVehicle", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
+__all__ = ["CruiseControlVehicle", "LaneGapsObservation", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
            "VARIANTS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
 
 VARIANTS = ("mixed", "uniform", "stock")
@@ -119,11 +121,62 @@ class CruiseLateralAction(DiscreteMetaAction):
         return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds, set_speed=self.set_speed)
 
 
+class LaneGapsObservation(ObservationType):
+    """For the ego's lane and the lanes left and right of it: is there a lane, and the nearest car ahead and
+    behind in it (gap, clipped at ``range_m`` and scaled to [0, 1]; speed relative to the ego, scaled by
+    ``speed_scale`` and clipped to [-1, 1]; a missing car reads as a full gap at the ego's speed); then the
+    ego's speed / 40 and its lateral offset from its lane's centre / lane width. 3 x 5 + 2 = 17 numbers.
+
+    What a gap-accepting driver looks at: K-car kinematics often miss the slow car 100 m ahead.
+    """
+
+    def __init__(self, env, range_m: float = 150.0, speed_scale: float = 20.0, **kwargs):
+        super().__init__(env)
+        self.range_m, self.speed_scale = range_m, speed_scale
+
+    def space(self) -> spaces.Space:
+        return spaces.Box(low=-1.0, high=1.0, shape=(17,), dtype=np.float32)
+
+    def _car(self, ego, lane, car, ahead: bool) -> list[float]:
+        if car is None:
+            return [1.0, 0.0]
+        gap = lane.local_coordinates(car.position)[0] - lane.local_coordinates(ego.position)[0]
+        gap = gap if ahead else -gap
+        return [float(np.clip(gap / self.range_m, 0.0, 1.0)),
+                float(np.clip((car.speed - ego.speed) / self.speed_scale, -1.0, 1.0))]
+
+    def observe(self) -> np.ndarray:
+        ego = self.observer_vehicle
+        network = ego.road.network
+        road_from, road_to, lane_id = ego.lane_index
+        n_lanes = len(network.all_side_lanes(ego.lane_index))
+        features: list[float] = []
+        for offset in (-1, 0, 1):
+            lid = lane_id + offset
+            if not 0 <= lid < n_lanes:
+                features += [0.0, 1.0, 0.0, 1.0, 0.0]
+                continue
+            index = (road_from, road_to, lid)
+            front, rear = ego.road.neighbour_vehicles(ego, index)
+            lane = network.get_lane(index)
+            features += [1.0] + self._car(ego, lane, front, True) + self._car(ego, lane, rear, False)
+        own = network.get_lane(ego.lane_index)
+        lateral = own.local_coordinates(ego.position)[1] / own.width_at(own.local_coordinates(ego.position)[0])
+        features += [float(np.clip(ego.speed / 40.0, -1.0, 1.0)), float(np.clip(lateral, -1.0, 1.0))]
+        return np.asarray(features, dtype=np.float32)
+
+
 class _LaneSwitch:
     """What the lanebus variants add to highway-env's highway: action type, traffic, reward, info."""
 
     def define_spaces(self) -> None:
-        super().define_spaces()
+        obs = dict(self.config["observation"])
+        if obs.get("type") == "LaneGaps":
+            obs.pop("type")
+            self.observation_type = LaneGapsObservation(self, **obs)
+        else:
+            self.observation_type = observation_factory(self, obs)
+        self.observation_space = self.observation_type.space()
         options = {k: v for k, v in self.config["action"].items() if k != "type"}
         self.action_type = CruiseLateralAction(self, primitives=self.config["primitives"],
                                                set_speed=self.config["set_speed"], **options)
@@ -206,7 +259,9 @@ def _observation(observation: str, vehicles: int) -> dict:
             "features_range": {"vx": [-20, 20], "vy": [-20, 20]},
             "absolute": False,
         }
-    raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy']")
+    if observation == "lanes":
+        return {"type": "LaneGaps", "range_m": 150.0, "speed_scale": 20.0}
+    raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy', 'lanes']")
 
 
 def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:

@@ -107,3 +107,23 @@ def test_the_expert_beats_every_constant_policy_on_fixed_seeds():
         assert expert.mean_return > constant.mean_return + 1.5, (expert, constant)
         assert expert.mean_speed > constant.mean_speed + 1.5
     assert expert.crash_rate == 0.0 and expert.lane_changes >= 1.0
+
+
+def test_the_lanes_observation_by_hand():
+    env = make_env(EnvConfig(observation="lanes", cars=1), seed=0)
+    env.reset(seed=1)
+    road, ego = env.unwrapped.road, env.unwrapped.vehicle
+    ahead = ego.create_from(ego)  # a car 50 m ahead in the ego's lane, 5 m/s slower
+    lane = road.network.get_lane(ego.lane_index)
+    s, _ = lane.local_coordinates(ego.position)
+    ahead.position, ahead.speed = lane.position(s + 50.0, 0.0), ego.speed - 5.0
+    road.vehicles = [ego, ahead]
+    obs = env.unwrapped.observation_type.observe()
+    rows = obs[:15].reshape(3, 5)  # the lane left of the ego, its own, the lane right of it
+    lane_id = ego.lane_index[2]
+    me = rows[1]
+    assert me.tolist() == pytest.approx([1.0, 50 / 150, -5 / 20, 1.0, 0.0], abs=1e-3)
+    for offset, row in zip((-1, 1), rows[[0, 2]]):
+        exists = 0 <= lane_id + offset < 3
+        assert row.tolist() == pytest.approx([float(exists), 1.0, 0.0, 1.0, 0.0])  # no car: a free lane
+    assert obs[15] == pytest.approx(ego.speed / 40, abs=1e-3) and abs(obs[16]) < 0.05
