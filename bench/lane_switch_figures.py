@@ -36,6 +36,7 @@ EXPERIMENTS = {
         "dqn-20k-double": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0", "--dqn.double", "true"],
         "dqn-20k-n3": ["--algo", "dqn", "--steps", "20000", "--dqn.n-step", "3", "--eval.select-every", "0"],
         "dqn-20k-sel": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "2000", "--eval.select-episodes", "10"],
+        "dqn-lanes-20k": ["--algo", "dqn", "--steps", "20000", "--env.observation", "lanes", "--eval.select-every", "0"],
         "dqn-occ-20k": ["--algo", "dqn", "--steps", "20000", "--eval.select-every", "0", "--env.observation", "occupancy"],
         "dqn-40k": ["--config", "deploy/configs/lane_switch_dqn.toml"],
         "ppo-50k": ["--algo", "ppo", "--steps", "50000"],
