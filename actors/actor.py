@@ -46,6 +46,7 @@ class Actor:
         self.actor_id, self.unroll, self.on_episode = actor_id, unroll, on_episode
         self.seq = 0
         self.episode_id = 0
+        self.epoch = time.time_ns()  # this process's start: tells a restarted actor's pieces apart
         self.env_steps = 0
         self._obs, _ = env.reset()
         self._episode_return = 0.0
@@ -109,7 +110,7 @@ class Actor:
             log_probs=from_numpy(np.asarray(self._logp_buf, dtype=np.float32)),
             terminated=terminated, truncated=truncated,
             episode_return=self._episode_return if (terminated or truncated) else 0.0,
-            crashed=crash, wall_time=time.time(), actor_env_steps=self.env_steps,
+            crashed=crash, wall_time=time.time(), actor_env_steps=self.env_steps, actor_epoch=self.epoch,
         )
         self.seq += 1
         self._act_buf, self._rew_buf, self._logp_buf = [], [], []

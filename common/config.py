@@ -215,6 +215,9 @@ class RunConfig:
     actor_ids: int = option(0, "actor ids the learner accepts data from, 0..N-1 (0: N = --actors); raise it for "
                                "actors that join the run from elsewhere (rollouts from other ids are dropped)",
                             at_least=0, at_most=65536)
+    actor_restarts: int = option(5, "`train`: restarts the launcher allows each crashed actor, waiting 1, 2, 4 "
+                                    "... up to 30 s between them (0: an actor's crash ends the run)",
+                                 at_least=0, at_most=1000)
     force_actors: bool = option(False, "start --actors processes even if that is more than this machine holds "
                                        "(4 per core, and ACTOR_MEMORY_MB of available memory each)")
     seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)", at_least=0)

@@ -57,7 +57,7 @@ def _die_with_parent() -> None:
 class _Role:
     def __init__(self, name: str, argv: list[str], log_path: Path, env: dict | None = None):
         self.name, self.log_path = name, log_path
-        self._log = open(log_path, "wb")
+        self._log = open(log_path, "ab")  # a restarted role appends to its log
         self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                      preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
 
@@ -132,6 +132,41 @@ def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], t
             watch.cond.wait(0.1)
 
 
+class _Supervisor:
+    """Restarts a crashed actor (any exit before the run finished), waiting 1, 2, 4 ... up to 30 s between
+    an actor's restarts, at most ``budget`` restarts per actor; a learner or recorder that exits, or an
+    actor past its budget, ends the run with the failing role named. Every restart is logged and kept."""
+
+    def __init__(self, budget: int, start, out, t0: float):
+        self.budget, self.start, self.out, self.t0 = budget, start, out, t0
+        self.restarts: dict[str, list[dict]] = {}
+        self.pending: dict[int, float] = {}  # actor index -> when to start it again
+
+    def check(self, actors: list, roles: list) -> None:
+        if any(r.proc.poll() is not None for r in roles if r not in actors):
+            raise RunFailed(_which_failed(roles))
+        for i, a in enumerate(actors):
+            if a.proc.poll() is None or i in self.pending:
+                continue
+            past = self.restarts.setdefault(a.name, [])
+            if len(past) >= self.budget:
+                raise RunFailed(f"{a.name} failed {len(past) + 1} times (--actor-restarts {self.budget})\n"
+                                + _which_failed(roles, settle_s=0.0))
+            delay = min(2.0 ** len(past), 30.0)
+            past.append({"exit_code": a.proc.returncode, "at_s": round(time.monotonic() - self.t0, 1),
+                         "restart_after_s": delay})
+            self.out(f"\nlanebus: {a.name} exited with code {a.proc.returncode}; restarting it in {delay:.0f} s "
+                     f"(restart {len(past)} of {self.budget})")
+            self.pending[i] = time.monotonic() + delay
+        for i, when in list(self.pending.items()):
+            if time.monotonic() >= when:
+                old = actors[i]
+                old.end()
+                roles.remove(old)
+                actors[i] = self.start(old.name, "actor", ["--id", str(i)])
+                del self.pending[i]
+
+
 def _which_failed(roles: list[_Role], settle_s: float = 2.0) -> str:
     """Name the role that failed, not the first one seen gone: when the learner crashes, the actors
     notice it left and exit cleanly, often before the launcher looks. A role with a non-zero exit code
@@ -183,10 +218,10 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
                 actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
                 _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
                 t0 = time.monotonic()
+                supervisor = _Supervisor(cfg.actor_restarts, start, out, t0)
                 with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
                     while not watch.finished.wait(0.25):
-                        if any(r.proc.poll() is not None for r in roles):
-                            raise RunFailed(_which_failed(roles))
+                        supervisor.check(actors, roles)
                         m = watch.learner
                         bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
                         bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
@@ -227,7 +262,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
                    "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
                    "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
                    "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
-                   "ignored_finished": watch.ignored_finished, "roles": watch.others}
+                   "ignored_finished": watch.ignored_finished, "roles": watch.others, "restarts": supervisor.restarts}
         folder.summary.write_text(json.dumps(summary, indent=2))
         out(format_summary(summary))
         return summary

@@ -44,6 +44,8 @@ class RolloutIngest:
         self.received: Counter[int] = Counter()
         self.gaps = 0          # sequence numbers that never arrived
         self.out_of_order = 0  # repeated or late sequence numbers
+        self.epochs: dict[int, int] = {}  # actor -> start time of the process whose pieces we take
+        self.restarts: Counter[int] = Counter()
 
     def on_message(self, key: str, msg) -> None:
         """Check and queue one Rollout; WireError (counted by the Bus) if it is malformed."""
@@ -56,6 +58,13 @@ class RolloutIngest:
             raise WireError("bad_version", f"policy_version {msg.policy_version} is newer than the learner's "
                                            f"{self.current_version()}")
         with self._lock:
+            epoch = self.epochs.get(msg.actor_id)
+            if epoch is not None and msg.actor_epoch < epoch:  # a late piece of a process that was replaced
+                raise WireError("old_process", f"actor {msg.actor_id}: a piece of a process replaced since")
+            if epoch is not None and msg.actor_epoch > epoch:  # a restarted actor: its numbers start again
+                self.expected.pop(msg.actor_id, None)
+                self.restarts[msg.actor_id] += 1
+            self.epochs[msg.actor_id] = int(msg.actor_epoch)
             expected = self.expected.get(msg.actor_id, 0)
             if msg.seq < expected:
                 self.out_of_order += 1
@@ -87,5 +96,6 @@ class RolloutIngest:
     def stats(self) -> dict[str, float]:
         with self._lock:
             return {"ingest/rollouts": float(sum(self.received.values())), "ingest/seq_gaps": float(self.gaps),
+                    "ingest/actor_restarts": float(sum(self.restarts.values())),
                     "ingest/out_of_order": float(self.out_of_order), "ingest/queued": float(self.queue.qsize()),
                     **{f"ingest/rollouts/{a}": float(n) for a, n in sorted(self.received.items())}}

@@ -50,6 +50,7 @@ class Learner(Role):
         self.recent_crashes: deque[float] = deque(maxlen=20)
         self.finished = False
         self.actors_seen: set[int] = set()
+        self.actor_epochs: dict[int, int] = {}
         self.received_steps: Counter[int] = Counter()  # env steps taken in, per actor id
         self.credit_sent, self.credit_at = (-1, -1), 0.0
 
@@ -116,6 +117,9 @@ class Learner(Role):
         return values
 
     def _take(self, msg, arrays) -> None:
+        if self.actor_epochs.get(msg.actor_id) != msg.actor_epoch:  # a new process under this id
+            self.actor_epochs[msg.actor_id] = msg.actor_epoch
+            self.received_steps[msg.actor_id] = 0  # its credit counts what *it* has in flight
         self.env_steps += len(arrays["actions"])
         self.received_steps[msg.actor_id] += len(arrays["actions"])
         lag = self.trainer.version - msg.policy_version

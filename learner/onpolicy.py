@@ -41,6 +41,7 @@ class Piece:
     episode_end: bool
     version: int
     offset: int = 0            # the episode step of its first transition (Rollout.step_offset)
+    epoch: int = 0             # the actor process's start (Rollout.actor_epoch): episode ids restart with it
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -72,7 +73,8 @@ class Freshness:
         return Piece(int(msg.actor_id), int(msg.episode_id), own["observations"].astype(np.float32, copy=False),
                      own["actions"].astype(np.int64, copy=False), own["rewards"].astype(np.float32, copy=False),
                      own["log_probs"].astype(np.float32, copy=False), np.full(t, stale), bool(msg.terminated),
-                     bool(msg.truncated), done, int(msg.policy_version), int(msg.step_offset))
+                     bool(msg.truncated), done, int(msg.policy_version), int(msg.step_offset),
+                     int(msg.actor_epoch))
 
     def rejudge(self, piece: Piece, learner_version: int) -> Piece | None:
         """Judge a piece again when it is used: one that waited past a full batch may have gone stale."""
@@ -101,7 +103,8 @@ def concat(pieces: list[Piece]) -> Piece:
                  np.concatenate([p.obs[:-1] for p in pieces] + [last.obs[-1:]]),
                  np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
                  np.concatenate([p.behaviour_logp for p in pieces]), np.concatenate([p.stale for p in pieces]),
-                 last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces), first.offset)
+                 last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces), first.offset,
+                 first.epoch)
 
 
 class EpisodeAssembler:
@@ -116,9 +119,9 @@ class EpisodeAssembler:
         self._broken: set[tuple[int, int]] = set()
         self.discarded = 0
 
-    def drop(self, actor_id: int, episode_id: int, episode_end: bool) -> None:
+    def drop(self, actor_id: int, episode_id: int, episode_end: bool, epoch: int = 0) -> None:
         """A piece of this episode was dropped: the rest of the episode cannot be used either."""
-        key = (actor_id, episode_id)
+        key = (actor_id, episode_id, epoch)
         if self._open.pop(key, None) is not None or key not in self._broken:
             self.discarded += 1
         if episode_end:
@@ -128,14 +131,14 @@ class EpisodeAssembler:
 
     def add(self, piece: Piece) -> Piece | None:
         """The whole episode once its last piece arrives, else None."""
-        key = (piece.actor_id, piece.episode_id)
+        key = (piece.actor_id, piece.episode_id, piece.epoch)
         if key in self._broken:
             if piece.episode_end:
                 self._broken.discard(key)
             return None
         parts = self._open.setdefault(key, [])
         if piece.offset != sum(len(p) for p in parts):
-            self.drop(piece.actor_id, piece.episode_id, piece.episode_end)
+            self.drop(piece.actor_id, piece.episode_id, piece.episode_end, piece.epoch)
             return None
         parts.append(piece)
         if not piece.episode_end:

@@ -55,7 +55,8 @@ class ReinforceTrainer(OnPolicyTrainer):
     def observe(self, msg, arrays) -> None:
         piece = self.admit(msg, arrays)
         if piece is None:
-            self.assembler.drop(int(msg.actor_id), int(msg.episode_id), bool(msg.terminated or msg.truncated))
+            self.assembler.drop(int(msg.actor_id), int(msg.episode_id), bool(msg.terminated or msg.truncated),
+                                int(msg.actor_epoch))
             return
         episode = self.assembler.add(piece)
         if episode is not None:

@@ -4,40 +4,20 @@ rollout is lost from the learner or the archive, and the run finishes."""
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
+from .cartpole_run import role_pid, start_run
+
 from common.archive import read_messages
-
-
-def _pid_of(role: str, run_root) -> int | None:
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                cmd = open(f"/proc/{entry}/cmdline", "rb").read().split(b"\0")
-            except OSError:
-                continue
-            if b"deploy.cli" in cmd and role.encode() in cmd and any(str(run_root).encode() in c for c in cmd):
-                return int(entry)
-    return None
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("role", ["learner", "record"])
 def test_a_15_second_stall_loses_nothing(tmp_path, endpoint, role):
-    launcher = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "2",
-         "--dqn.hidden", "32", "32", "--eval.episodes", "2", "--eval.select-every", "0", "--run", "stall",
-         "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    pid = None
-    while pid is None and time.monotonic() < deadline:
-        pid = _pid_of(role, tmp_path)
-        time.sleep(0.2)
+    launcher = start_run(tmp_path, endpoint, "stall")
+    pid = role_pid(tmp_path, role)
     assert pid is not None, f"no {role} process"
     time.sleep(4.0)  # training under way
     os.kill(pid, signal.SIGSTOP)

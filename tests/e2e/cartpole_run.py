@@ -1,0 +1,34 @@
+"""A short CartPole DQN run started as a user would, and the pids of its role processes (tests that stop or
+kill one role)."""
+
+import os
+import subprocess
+import sys
+import time
+
+
+def start_run(tmp_path, endpoint, run: str) -> subprocess.Popen:
+    """`lanebus train` on CartPole, 20k steps, 2 actors, a small network, 2 evaluation episodes."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "2",
+         "--dqn.hidden", "32", "32", "--eval.episodes", "2", "--eval.select-every", "0", "--run", run,
+         "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def role_pid(run_root, role: str, ident: int | None = None, timeout: float = 120.0) -> int | None:
+    """The pid of the run's ``role`` process (``ident``: the actor's --id), waiting for it to start."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                cmd = open(f"/proc/{entry}/cmdline", "rb").read().split(b"\0")
+            except OSError:
+                continue
+            if (b"deploy.cli" in cmd and role.encode() in cmd and any(str(run_root).encode() in c for c in cmd)
+                    and (ident is None or (b"--id" in cmd and cmd[cmd.index(b"--id") + 1] == str(ident).encode()))):
+                return int(entry)
+        time.sleep(0.2)
+    return None
