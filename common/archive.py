@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Iterator
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -28,7 +28,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from common import keys
 from common.wire import MESSAGE_TYPES
 
-__all__ = ["RAW_ENCODING", "ArchiveWriter", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
+__all__ = ["RAW_ENCODING", "ArchiveError", "ArchiveWriter", "finished_cleanly", "recover", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
            "summarize", "COMPRESSIONS"]
 
 RAW_ENCODING = "application/octet-stream"  # channels of payloads that did not decode: bytes as they came
@@ -41,7 +41,7 @@ class ArchiveWriter:
     ``flush_seconds`` so a crash loses at most that much."""
 
     def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]] | None = None,
-                 compression: str = "zstd", chunk_size: int = 1 << 20, flush_seconds: float = 2.0):
+                 compression: str = "zstd", chunk_size: int = 1 << 20, flush_seconds: float = 1.0):
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression={compression!r} is not valid; choose one of {list(COMPRESSIONS)}")
         self.path = Path(path)
@@ -104,6 +104,14 @@ class ArchiveWriter:
                 self._writer.flush()
                 self._last_flush = time.monotonic()
 
+    def flush_if_due(self) -> None:
+        """Flush the open chunk if ``flush_seconds`` passed since the last flush (the recorder calls this on
+        a timer, so a quiet bus still gets its last messages onto disk)."""
+        with self._lock:
+            if not self._finished and time.monotonic() - self._last_flush > self._flush_seconds:
+                self._writer.flush()
+                self._last_flush = time.monotonic()
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         with self._lock:
             self._writer.add_metadata(name, data)
@@ -158,6 +166,49 @@ def read_messages(path: str | Path, topics: set[str] | None = None) -> Iterator[
             name = schema.name.rpartition(".")[2] if schema else "raw"
             yield ArchivedMessage(ch.topic, name, record.log_time, record.publish_time, record.sequence,
                                   bytes(record.data))
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class ArchiveError(ValueError):
+    """A file that is not an MCAP archive at all; the message says what was found."""
+
+
+def _check_magic(path: str | Path) -> None:
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise ArchiveError(f"{str(path)!r} is not an MCAP file (it starts with {head[:8]!r}, not {MCAP_MAGIC!r})")
+
+
+def finished_cleanly(path: str | Path) -> bool:
+    """Whether the writer finished the file: a footer and the closing magic are there."""
+    _check_magic(path)
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() < 2 * len(MCAP_MAGIC):
+            return False
+        f.seek(-len(MCAP_MAGIC), 2)
+        if f.read() != MCAP_MAGIC:
+            return False
+    return any(isinstance(r, Footer) for r in _records(path))
+
+
+def recover(broken: str | Path, fixed: str | Path) -> tuple[int, int]:
+    """Rewrite every complete message of an unfinished (or any) archive into a finished one, with the same
+    channels, schemas, metadata and times; returns (messages kept, bytes of the broken file after the last
+    complete record are not counted). ArchiveError if ``broken`` is not an MCAP file."""
+    _check_magic(broken)
+    if Path(fixed).resolve() == Path(broken).resolve():
+        raise ArchiveError("recover writes a new file: give FIXED a different path")
+    kept = 0
+    with ArchiveWriter(fixed, metadata=read_metadata(broken)) as out:
+        for m in read_messages(broken):
+            out.add(m.topic, m.data, m.log_time_ns, m.publish_time_ns, raw=m.type_name == "raw")
+            kept += 1
+        out.add_metadata("recovered", {"from": str(broken), "messages": str(kept)})
+    return kept, Path(broken).stat().st_size
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:

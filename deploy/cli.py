@@ -25,7 +25,9 @@ ROLES = {
     "actor": "one actor process: drives an env and publishes rollouts (started by train)",
     "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
     "record": "the recorder process: archives every message of a run to MCAP (started by train)",
-    "inspect": "print an MCAP archive's channels, message counts, time span, schemas and metadata",
+    "inspect": "print an MCAP archive's channels, message counts, time span, schemas, metadata and whether it was "
+               "finished",
+    "recover": "rewrite every complete message of an unfinished archive (a killed recorder's) into a finished one",
     "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
 }
 
@@ -48,6 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "inspect":
             p.add_argument("archive", help="path of an .mcap file written by the recorder")
             p.add_argument("--json", action="store_true", help="print the summary as JSON")
+            continue
+        if name == "recover":
+            p.add_argument("broken", help="the unfinished .mcap file")
+            p.add_argument("fixed", nargs="?", help="where to write the finished copy (default: BROKEN with "
+                                                    ".recovered.mcap in place of .mcap)")
             continue
         _config_args(p)
         if name == "train":
@@ -107,6 +114,16 @@ def main(argv: list[str] | None = None) -> int:
             from deploy.inspect_archive import inspect_archive
 
             print(inspect_archive(args.archive, as_json=args.json))
+            return 0
+        if args.role == "recover":
+            from common.archive import recover
+
+            broken = Path(args.broken)
+            if not broken.is_file():
+                raise FileNotFoundError(f"archive {str(broken)!r} does not exist")
+            fixed = Path(args.fixed) if args.fixed else broken.with_name(broken.stem + ".recovered.mcap")
+            kept, size = recover(broken, fixed)
+            print(f"recovered {kept} messages from {broken} ({size / 1e6:.2f} MB) into {fixed}")
             return 0
         cfg = resolve_config(args)
         if args.role == "train":

@@ -109,6 +109,7 @@ class Recorder(Role):
         if self.ready is not None:
             self.ready.set()
         while not self.stop.wait(0.2):
+            self.archive.flush_if_due()  # on a timer: a killed recorder loses at most flush_seconds (1 s)
             self.tick()
         time.sleep(self.grace_s)  # messages already in flight from other roles
 

@@ -82,3 +82,38 @@ def test_a_writer_killed_before_finish_leaves_every_flushed_chunk_readable(tmp_p
     recovered = [wire.decode("Metrics", m.data).values["i"] for m in read_messages(path)]
     assert not seekable_ok or len(recovered) == 300
     assert recovered == [float(i) for i in range(len(recovered))] and len(recovered) == 300
+
+
+def test_lanebus_recover_makes_a_killed_writers_file_whole_and_refuses_what_is_not_mcap(tmp_path):
+    path = tmp_path / "killed.mcap"
+    code = textwrap.dedent(f"""
+        import os
+        from common import keys, wire
+        from common.archive import ArchiveWriter
+        w = ArchiveWriter({str(path)!r}, metadata={{"config": {{"json": "{{}}"}}}}, chunk_size=1 << 10,
+                          flush_seconds=0.0)
+        for i in range(300):
+            w.add(keys.metrics("r", "actor", 0), wire.encode(wire.Metrics(values={{"i": float(i)}})))
+        w.add("lanebus/r/rollout#rejected", b"garbage", raw=True)
+        os._exit(9)  # no finish()
+    """)
+    subprocess.run([sys.executable, "-c", code], check=False)
+    cli = [sys.executable, "-m", "deploy.cli"]
+    out = subprocess.run(cli + ["inspect", str(path)], capture_output=True, text=True)
+    assert out.returncode == 0 and "finished:  NO" in out.stdout
+    res = subprocess.run(cli + ["recover", str(path)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    fixed = tmp_path / "killed.recovered.mcap"
+    complete = sum(1 for _ in read_messages(path))
+    assert f"recovered {complete} messages" in res.stdout and complete >= 290  # at most the open chunk is lost
+    with open(fixed, "rb") as f:  # a seeking reader takes it: summary, footer, every message
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert sum(reader.get_summary().statistics.channel_message_counts.values()) == complete
+        values = [m.values["i"] for _, ch, _, m in reader.iter_decoded_messages(topics=["lanebus/r/metrics/actor/0"])]
+    assert values == [float(i) for i in range(len(values))]
+    assert read_metadata(fixed)["config"] == {"json": "{}"}
+    assert "finished:  yes" in subprocess.run(cli + ["inspect", str(fixed)], capture_output=True, text=True).stdout
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an archive at all")
+    bad = subprocess.run(cli + ["recover", str(junk)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "is not an MCAP file" in bad.stderr and "Traceback" not in bad.stderr
