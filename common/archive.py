@@ -105,12 +105,23 @@ class ArchiveWriter:
                 self._last_flush = time.monotonic()
 
     def flush_if_due(self) -> None:
-        """Flush the open chunk if ``flush_seconds`` passed since the last flush (the recorder calls this on
-        a timer, so a quiet bus still gets its last messages onto disk)."""
+        """Flush the open chunk if ``flush_seconds`` passed since the last flush."""
         with self._lock:
             if not self._finished and time.monotonic() - self._last_flush > self._flush_seconds:
                 self._writer.flush()
                 self._last_flush = time.monotonic()
+
+    def start_flush_timer(self, period: float = 0.2) -> None:
+        """Call :meth:`flush_if_due` every ``period`` seconds until :meth:`finish`, so a quiet bus still gets
+        its last messages onto disk. It runs on its own thread: a KeyboardInterrupt (SIGTERM) raised in the
+        main thread can never cut a chunk in half."""
+
+        def run() -> None:
+            while not self._finished:
+                time.sleep(period)
+                self.flush_if_due()
+
+        threading.Thread(target=run, name="archive-flush", daemon=True).start()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         with self._lock:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import threading
 import time
 from collections import Counter
@@ -57,6 +58,7 @@ class Recorder(Role):
         metadata = {"config": {"json": dumps_json(self.cfg)},
                     "run": {"name": self.cfg.run, "started": str(time.time())}}
         self.archive = ArchiveWriter(self.path, metadata=metadata, compression=self.compression)
+        self.archive.start_flush_timer()  # a killed recorder loses at most flush_seconds (1 s)
 
     def declare(self) -> None:
         self.bus.subscribe_raw(keys.everything(self.cfg.run), self._on_sample)
@@ -109,7 +111,6 @@ class Recorder(Role):
         if self.ready is not None:
             self.ready.set()
         while not self.stop.wait(0.2):
-            self.archive.flush_if_due()  # on a timer: a killed recorder loses at most flush_seconds (1 s)
             self.tick()
         time.sleep(self.grace_s)  # messages already in flight from other roles
 
@@ -129,6 +130,18 @@ class Recorder(Role):
     def teardown(self) -> None:
         if self.archive is None:
             return
+        # a SIGTERM (the launcher died) raised as KeyboardInterrupt mid-write would leave a torn file: hold it
+        # until the archive is finished, then let it through
+        blocked = hasattr(signal, "pthread_sigmask")
+        if blocked:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT})
+        try:
+            self._finish_archive()
+        finally:
+            if blocked:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT})
+
+    def _finish_archive(self) -> None:
         summary = self.summary()
         self.archive.add_metadata("counts", {k: str(v) for k, v in summary["counts"].items()})
         self.archive.add_metadata("rejected", {k: json.dumps(v) for k, v in summary["rejected"].items()})
