@@ -22,11 +22,13 @@ import numpy as np
 
 from common.wire import WireError, to_numpy
 
-__all__ = ["RolloutLimits", "accepted_actor_ids", "check_rollout_contents", "check_weights", "check_generation", "MAX_VERSION_STEP",
+__all__ = ["RolloutLimits", "accepted_actor_ids", "MAX_SEQ_JUMP", "check_rollout_contents", "check_weights", "check_generation", "MAX_VERSION_STEP",
            "max_episode_steps"]
 
 # A broadcast may skip versions (a chunk of updates can cross several), but never by more than this.
 MAX_VERSION_STEP = 10_000
+# Pieces an actor's sequence number may skip at once (lost in transit); a bigger jump is forged or garbage.
+MAX_SEQ_JUMP = 1000
 # Episode length when the env declares none.
 DEFAULT_EPISODE_LIMIT = 100_000
 

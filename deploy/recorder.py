@@ -31,7 +31,7 @@ from common.config import RunConfig
 from common.options import dumps_json
 from common.role import Role
 from common.run_folder import RunFolder
-from common.validation import accepted_actor_ids
+from common.validation import MAX_SEQ_JUMP, accepted_actor_ids
 
 __all__ = ["Recorder", "run_recorder"]
 
@@ -76,10 +76,11 @@ class Recorder(Role):
         except wire.WireError as exc:
             return exc.kind
         if isinstance(msg, (wire.Rollout, wire.Fitness)):
-            with self._lock:
+            with self._lock:  # a number far ahead is forged or garbage (archived, but no gap of the run)
                 expected = self.next_seq.get(key, 0)
-                self.seq_gaps[key] += max(int(msg.seq) - expected, 0)
-                self.next_seq[key] = max(expected, int(msg.seq) + 1)
+                if int(msg.seq) <= expected + MAX_SEQ_JUMP:
+                    self.seq_gaps[key] += max(int(msg.seq) - expected, 0)
+                    self.next_seq[key] = max(expected, int(msg.seq) + 1)
         return ""
 
     def _on_sample(self, sample) -> None:

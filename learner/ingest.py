@@ -26,12 +26,10 @@ from collections import Counter
 
 from typing import Callable
 
-from common.validation import RolloutLimits, check_rollout_contents
+from common.validation import MAX_SEQ_JUMP, RolloutLimits, check_rollout_contents
 from common.wire import WireError, check_rollout
 
-__all__ = ["RolloutIngest", "MAX_SEQ_JUMP"]
-
-MAX_SEQ_JUMP = 1000  # pieces an actor's sequence number may skip at once (lost in transit)
+__all__ = ["RolloutIngest"]
 
 
 class RolloutIngest:
