@@ -85,8 +85,9 @@ class RunCredentials:
 
     @staticmethod
     def _paths(endpoint: str) -> tuple[Path, Path, Path]:
-        stem = credentials_dir() / _stem(endpoint)
-        return stem.with_suffix(".monitor.json"), stem.with_suffix(".role.json"), stem.with_suffix(".users")
+        # not Path.with_suffix: the endpoint's dots ("127.0.0.1") would make it drop the port
+        folder, stem = credentials_dir(), _stem(endpoint)
+        return folder / f"{stem}.monitor.json", folder / f"{stem}.role.json", folder / f"{stem}.users"
 
     @property
     def monitor_file(self) -> Path:

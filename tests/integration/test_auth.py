@@ -62,3 +62,11 @@ def test_who_may_join_and_what_they_may_send(endpoint, creds_dir):
     assert data == [1] and 1 in seen
     creds.remove()
     assert RunCredentials.find(endpoint) is None and RunCredentials.load_role(endpoint) is None
+
+
+def test_two_runs_on_one_host_keep_their_own_credentials(creds_dir):
+    a = RunCredentials.create("tcp/127.0.0.1:7450", "a")
+    b = RunCredentials.create("tcp/127.0.0.1:7451", "b")
+    assert len({a.role_file, b.role_file, a.monitor_file, b.monitor_file, a.users_file, b.users_file}) == 6
+    assert RunCredentials.load_role("tcp/127.0.0.1:7450") == a.role
+    assert RunCredentials.find("tcp/127.0.0.1:7451") == b.monitor
