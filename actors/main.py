@@ -109,6 +109,7 @@ class RolloutActor(ActorRole):
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
         self.gate = CreditGate(actor_id)
+        self.actor: Actor | None = None  # made in loop(), once the first weights are here
         self.rollouts_published = self.episodes = 0
 
     def setup(self) -> None:
@@ -127,7 +128,7 @@ class RolloutActor(ActorRole):
         self.rollout_pub = bus.publisher(keys.rollout(run, self.ident))
 
     def metrics(self) -> dict[str, float]:
-        steps = self.actor.env_steps if hasattr(self, "actor") else 0
+        steps = self.actor.env_steps if self.actor is not None else 0
         values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
                   "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
                   "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,

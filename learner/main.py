@@ -49,6 +49,7 @@ class Learner(Role):
         self.recent_returns: deque[float] = deque(maxlen=20)
         self.recent_crashes: deque[float] = deque(maxlen=20)
         self.finished = False
+        self.env = None  # made in setup()
         self.actors_seen: set[int] = set()
         self.actor_epochs: dict[int, int] = {}
         self.received_steps: Counter[int] = Counter()  # env steps taken in, per actor id
@@ -176,7 +177,7 @@ class Learner(Role):
         return summary
 
     def teardown(self) -> None:
-        if hasattr(self, "env"):
+        if self.env is not None:
             self.env.close()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import time
 
 import pytest
 
@@ -27,3 +28,23 @@ def router(endpoint):
     bus_cfg = BusConfig(connect=endpoint, listen=endpoint)
     with Bus(bus_cfg, run="test", role="router", ident=0, mode="router", listen=endpoint, token=False):
         yield bus_cfg
+
+
+def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, token: bool = True,
+                     timeout: float = 60.0) -> Bus:
+    """A Bus into a run that `train()` is starting, with the run's role credentials (what its own roles get):
+    waits until the launcher has written them and its router is up."""
+    from common.bus import BusError
+    from common.credentials import RunCredentials
+
+    deadline = time.monotonic() + timeout
+    while True:
+        creds = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
+        try:
+            if creds is None:
+                raise BusError(f"no run on {bus_cfg.connect} yet")
+            return Bus(bus_cfg, run, role, ident, token=token, credentials=creds)
+        except BusError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)

@@ -22,10 +22,9 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 import deploy
+from conftest import join_run_as_role
 from common import keys, wire
 from common.archive import RAW_ENCODING, read_messages
-from common.bus import Bus, BusError
-from common.credentials import RunCredentials
 from common.config import BusConfig
 from common.networks import q_network
 from common.weights import to_message
@@ -87,18 +86,7 @@ def _mutate(rng, data: bytes) -> bytes:
 
 def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
     deadline = time.monotonic() + 120
-    while True:
-        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
-        try:
-            if role is None:
-                raise BusError("no run yet")
-            bus = Bus(bus_cfg, RUN, "intruder", 0, token=False,  # an insider: the role user's rights
-                      credentials=role)
-            break
-        except BusError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+    bus = join_run_as_role(bus_cfg, RUN, "intruder", 0, token=False, timeout=120)  # an insider
     progress = {"steps": 0.0}
     with bus:
         bus.subscribe(keys.metrics(RUN, "learner", 0), "Metrics",

@@ -7,15 +7,13 @@ from a misbehaving publisher are counted and dropped without harm.
 """
 
 import threading
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from conftest import join_run_as_role
 from common import keys, wire
-from common.bus import Bus, BusError
-from common.credentials import RunCredentials
 from common.archive import read_messages, read_metadata
 from common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
 from deploy.launcher import train
@@ -24,19 +22,7 @@ from deploy.launcher import train
 def _inject_bad_rollouts(bus_cfg, done: threading.Event):
     """A misbehaving publisher joins the running job: garbage bytes, then a rollout that does not add up."""
     learner_up = threading.Event()
-    deadline = time.monotonic() + 60
-    while True:  # the run's router is not up until train() has started
-        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
-        try:
-            if role is None:
-                raise BusError("no run yet")
-            bus = Bus(bus_cfg, "dist", "intruder", 0, token=False,  # a client with the role user's rights
-                      credentials=role)
-            break
-        except BusError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+    bus = join_run_as_role(bus_cfg, "dist", "intruder", 0, token=False)  # the role user's rights
     with bus:
         bus.watch_alive(keys.all_alive("dist"), lambda k, alive: alive and k.endswith("learner/0") and learner_up.set())
         if learner_up.wait(60):

@@ -5,10 +5,9 @@ import time
 
 import numpy as np
 
+from conftest import join_run_as_role
 from common import keys, wire
 from common.archive import read_messages
-from common.bus import Bus, BusError
-from common.credentials import RunCredentials
 from common.config import BusConfig, EnvConfig, EvalConfig, OnPolicyConfig, PPOConfig, RunConfig
 from deploy.launcher import train
 
@@ -18,17 +17,7 @@ STUCK = 7  # the stuck actor's id (the run's real actor is 0)
 def _stuck_actor(bus_cfg, pieces: int, sent: list, done: threading.Event):
     """Joins the run as actor 7 and keeps sending well-formed episodes made by policy version 0."""
     deadline = time.monotonic() + 60
-    while True:
-        role = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
-        try:
-            if role is None:
-                raise BusError("no run yet")
-            bus = Bus(bus_cfg, "stale", "actor", STUCK, credentials=role)
-            break
-        except BusError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+    bus = join_run_as_role(bus_cfg, "stale", "actor", STUCK)
     version = {"v": 0}
     with bus:
         bus.subscribe(keys.metrics("stale", "learner", 0), "Metrics",
