@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -103,7 +104,14 @@ class _Watch:
             (self.alive.add if alive else self.alive.discard)(keys.alive_role(key))
             self.cond.notify_all()
 
-    def on_metrics(self, _key: str, msg) -> None:
+    def on_metrics(self, key: str, msg) -> None:
+        """Keep each role's newest metrics; one whose key and role disagree, or with a value that is not a
+        finite number below 2**53, is refused (WireError, counted by the Bus): the progress bar and the
+        summary do arithmetic on them."""
+        if key != keys.metrics(key.split("/")[1], msg.role, msg.id):
+            raise wire.WireError("role_mismatch", f"metrics of {msg.role}/{msg.id} published on {key}")
+        if not all(math.isfinite(v) and abs(v) < 2**53 for v in msg.values.values()):
+            raise wire.WireError("not_finite", f"metrics of {msg.role}/{msg.id} hold a value that is not a finite number")
         if msg.role == "learner":
             self.learner = dict(msg.values)
         else:

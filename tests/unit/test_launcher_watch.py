@@ -1,0 +1,24 @@
+"""The launcher does arithmetic on the metrics it watches: a forged NaN, a huge value or a message whose key and
+role disagree is refused (a WireError the Bus counts), never kept."""
+
+import pytest
+
+from common import wire
+from deploy.launcher import _Watch
+
+
+def test_the_launcher_keeps_only_metrics_it_can_use():
+    watch = _Watch()
+    watch.on_metrics("lanebus/r/metrics/learner/0", wire.Metrics(role="learner", id=0, values={"learner/env_steps": 5.0}))
+    assert watch.learner == {"learner/env_steps": 5.0}
+    for key, msg, kind in [
+        ("lanebus/r/metrics/learner/0", wire.Metrics(role="learner", id=0, values={"learner/updates": float("nan")}),
+         "not_finite"),
+        ("lanebus/r/metrics/learner/0", wire.Metrics(role="learner", id=0, values={"learner/updates": 1e300}),
+         "not_finite"),
+        ("lanebus/r/metrics/actor/3", wire.Metrics(role="learner", id=0, values={}), "role_mismatch"),
+    ]:
+        with pytest.raises(wire.WireError) as err:
+            watch.on_metrics(key, msg)
+        assert err.value.kind == kind
+    assert watch.learner == {"learner/env_steps": 5.0} and watch.others == {}
