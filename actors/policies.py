@@ -101,7 +101,7 @@ def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed
     """
     hidden, acting = hidden_sizes(cfg), algorithm(cfg.algo).acting
     if acting == "epsilon-greedy":
-        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, hidden), n_actions,
+        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, hidden, cfg.dqn.dueling), n_actions,
                                    Constant(0.0) if greedy else epsilon, seed)
     # 'argmax': gradient-free search evaluates deterministic policies, as Salimans et al. do
     return SoftmaxPolicy(policy_network(obs_shape, n_actions, hidden), seed, greedy=greedy or acting == "argmax")

@@ -86,6 +86,8 @@ class DQNConfig:
     n_step: int = option(1, "n-step returns: each target sums up to n rewards of its piece and bootstraps "
                             "from gamma^k * Q(x_{t+k}) (1: the seed's one-step target)", at_least=1)
     double: bool = option(False, "Double DQN: the online net picks a', the target net scores it")
+    dueling: bool = option(False, "dueling Q-network: the last hidden layer feeds a value head V(x) and an "
+                                  "advantage head A(x,a), Q = V + A - mean_a A")
     loss: str = option("huber", "TD loss", choices=("huber", "mse"))
     max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
     exploration: str = option("auto", "epsilon schedule of the actors: 'decay' = every actor decays linearly "
@@ -183,7 +185,8 @@ class SearchConfig:
 @dataclass(frozen=True)
 class BusConfig:
     connect: str = option(DEFAULT_ENDPOINT, "Zenoh endpoint of the run's router that roles connect to")
-    listen: str = option(DEFAULT_ENDPOINT, "`train` only: endpoint its embedded router listens on")
+    listen: str = option(DEFAULT_ENDPOINT, "`train` only: endpoint its embedded router listens on (its roles "
+                                           "connect there too, unless --bus.connect is given)")
     config_file: str = option("", "a Zenoh JSON5 config file applied first (TLS, auth, access control); with "
                                   "it, lanebus adds no credentials of its own")
     auth: bool = option(True, "`train`: its router admits only clients with the run's credentials, made per run "

@@ -12,7 +12,7 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["mlp", "q_network", "policy_network", "value_network", "set_single_thread"]
+__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "set_single_thread"]
 
 
 def set_single_thread() -> None:
@@ -35,9 +35,32 @@ def mlp(obs_shape: tuple[int, ...], out_dim: int, hidden: tuple[int, ...] = (256
     return nn.Sequential(*layers)
 
 
-def q_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...]) -> nn.Sequential:
-    """Q(x, .; theta): one output per action."""
-    return mlp(obs_shape, n_actions, hidden)
+class DuelingQ(nn.Module):
+    """Wang et al. 2016: a shared trunk, then V(x) and A(x, a); Q = V + A - mean_a A.
+
+    When most of a state's value does not depend on the action (lane switching: the reward is the
+    speed, and one decision changes it little), V learns from every sample and A only the small
+    differences between actions.
+    """
+
+    def __init__(self, obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...]):
+        super().__init__()
+        if not hidden:
+            raise ValueError("dqn.dueling needs at least one hidden layer (dqn.hidden is empty)")
+        self.trunk = mlp(obs_shape, hidden[-1], hidden[:-1])
+        self.value = nn.Linear(hidden[-1], 1)
+        self.advantage = nn.Linear(hidden[-1], n_actions)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.trunk(x))
+        adv = self.advantage(h)
+        return self.value(h) + adv - adv.mean(dim=1, keepdim=True)
+
+
+def q_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...],
+              dueling: bool = False) -> nn.Module:
+    """Q(x, .; theta): one output per action; ``dueling`` splits it into V and A heads."""
+    return DuelingQ(obs_shape, n_actions, hidden) if dueling else mlp(obs_shape, n_actions, hidden)
 
 
 def policy_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int, ...]) -> nn.Sequential:

@@ -28,7 +28,7 @@ from tqdm import tqdm
 from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.bus import Bus
-from common.config import RunConfig, auto_actor_count, check_actor_count
+from common.config import DEFAULT_ENDPOINT, BusConfig, RunConfig, auto_actor_count, check_actor_count
 from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 from common.options import dumps_json
 from common.run_folder import RunFolder
@@ -105,17 +105,19 @@ class _Watch:
             self.cond.notify_all()
 
     def on_metrics(self, key: str, msg) -> None:
-        """Keep each role's newest metrics; one whose key and role disagree, or with a value that is not a
-        finite number below 2**53, is refused (WireError, counted by the Bus): the progress bar and the
-        summary do arithmetic on them."""
+        """Keep each role's newest metrics. NaN means "not measured yet" (a learner publishes it before its
+        first episode or scoring) and is left out; a message whose key and role disagree, or with an
+        infinite value or one of 2**53 or more, is refused (WireError, counted by the Bus): the progress
+        bar and the summary do arithmetic on them."""
         if key != keys.metrics(key.split("/")[1], msg.role, msg.id):
             raise wire.WireError("role_mismatch", f"metrics of {msg.role}/{msg.id} published on {key}")
-        if not all(math.isfinite(v) and abs(v) < 2**53 for v in msg.values.values()):
-            raise wire.WireError("not_finite", f"metrics of {msg.role}/{msg.id} hold a value that is not a finite number")
+        values = {k: v for k, v in msg.values.items() if not math.isnan(v)}
+        if not all(abs(v) < 2**53 for v in values.values()):
+            raise wire.WireError("not_finite", f"metrics of {msg.role}/{msg.id} hold an infinite or huge value")
         if msg.role == "learner":
-            self.learner = dict(msg.values)
+            self.learner = values
         else:
-            self.others[f"{msg.role}/{msg.id}"] = dict(msg.values)
+            self.others[f"{msg.role}/{msg.id}"] = values
 
     def on_control(self, _key: str, msg) -> None:
         """FINISHED counts only once the learner's checkpoint is there (it is written first): a FINISHED
@@ -190,9 +192,18 @@ def _which_failed(roles: list[_Role], settle_s: float = 2.0) -> str:
             f"{' (then: ' + others + ')' if others else ''}\n{culprit.tail()}")
 
 
+def roles_endpoint(bus: BusConfig) -> BusConfig:
+    """The roles `train` starts connect to its own router: ``--bus.listen`` alone moves both, unless it
+    binds every interface (0.0.0.0, [::]), where the roles keep ``--bus.connect``."""
+    wildcard = any(h in bus.listen for h in ("/0.0.0.0:", "/[::]:"))
+    if bus.connect == DEFAULT_ENDPOINT and bus.listen != DEFAULT_ENDPOINT and not wildcard:
+        return dataclasses.replace(bus, connect=bus.listen)
+    return bus
+
+
 def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
     """Run learner, actors and recorder to the step budget, then evaluate; returns the summary."""
-    cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors))
+    cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors), bus=roles_endpoint(cfg.bus))
     check_actor_count(cfg)
     role_cmd = [sys.executable, "-m", "deploy.cli"]
     watch = _Watch()

@@ -56,7 +56,7 @@ class QNetworks:
         torch.manual_seed(seed)
         self.cfg = cfg
         self.total_updates = total_updates
-        self.q = q_network(obs_shape, n_actions, cfg.hidden)
+        self.q = q_network(obs_shape, n_actions, cfg.hidden, cfg.dueling)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.updates = 0
