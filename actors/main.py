@@ -2,8 +2,10 @@
 
 Receives weights (the learner's queryable at start, broadcasts after), waits
 on the learner's credit when it runs ahead, publishes rollouts and per-episode
-metrics, and exits on STOP/FINISHED or when the learner's or the launcher's
-liveliness goes. Gradient-free algorithms run :class:`actors.search.SearchActor`.
+metrics, and exits on STOP or when the launcher's liveliness goes. When the
+learner leaves (it crashed; the launcher restarts it from its resume state) the
+actor keeps its last weights, runs until its credit is used up and then waits,
+with ``actor/learner_alive`` 0 in its metrics, for the learner to come back. Gradient-free algorithms run :class:`actors.search.SearchActor`.
 
     run_actor(RunConfig(env=EnvConfig(id="CartPole-v1")), actor_id=0)
 """
@@ -106,11 +108,15 @@ class CreditGate:
 class RolloutActor(ActorRole):
     """Steps one env with the algorithm's behaviour policy and publishes its rollouts."""
 
+    stop_when_gone = frozenset({"launcher"})  # a learner that left is restarted: wait for it
+
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
         self.gate = CreditGate(actor_id)
         self.actor: Actor | None = None  # made in loop(), once the first weights are here
         self.rollouts_published = self.episodes = 0
+        self.learner_alive = False
+        self.learner_left = 0  # times the learner left the bus while this actor ran
 
     def setup(self) -> None:
         cfg, n_actors = self.cfg, auto_actor_count(self.cfg.actors)
@@ -126,13 +132,21 @@ class RolloutActor(ActorRole):
         bus.subscribe(keys.weights(run), "Weights", lambda _k, m: self.weights.offer(m))
         bus.subscribe(keys.credit(run), "Credit", lambda _k, m: self.gate.offer(m))
         self.rollout_pub = bus.publisher(keys.rollout(run, self.ident))
+        bus.watch_alive(keys.alive(run, "learner", 0), self._on_learner_alive)
+
+    def _on_learner_alive(self, _key: str, alive: bool) -> None:
+        if self.learner_alive and not alive:
+            self.learner_left += 1
+            log.warning("actor %d: the learner left the bus; waiting for it to come back", self.ident)
+        self.learner_alive = alive
 
     def metrics(self) -> dict[str, float]:
         steps = self.actor.env_steps if self.actor is not None else 0
         values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
                   "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
                   "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,
-                  "actor/weights_received": self.weights.received, "actor/weights_ignored_old": self.weights.ignored_old}
+                  "actor/weights_received": self.weights.received, "actor/weights_ignored_old": self.weights.ignored_old,
+                  "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left}
         if hasattr(self.policy, "epsilon"):
             values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
         return values

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from common import keys, wire
-from common.archive import read_messages
+from common.archive_index import read_archive
 
 __all__ = ["learner_curve", "plot_runs"]
 
@@ -27,7 +27,7 @@ def learner_curve(run_dir: Path) -> tuple[list[float], list[float], str]:
     run = Path(summary["run_dir"]).name.rsplit("-", 2)[0]
     topic = keys.metrics(run, "learner", 0)
     steps, returns = [], []
-    for m in read_messages(run_dir / "archive.mcap", {topic}):
+    for m in read_archive(run_dir, {topic}):  # every piece of the archive, in log-time order
         values = dict(wire.decode("Metrics", m.data).values)
         if "charts/mean_return" in values:
             steps.append(values["learner/env_steps"])

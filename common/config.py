@@ -17,7 +17,7 @@ from common.algorithms import ALGORITHMS, algo_help
 from common.options import ConfigError, check_ranges, option
 
 __all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
-           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig",
+           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig",
            "RunConfig", "auto_actor_count", "check_actor_count", "machine_actor_limit", "ConfigError"]
 
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
@@ -209,6 +209,23 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class RecordConfig:
+    """The recorder: archive pieces (README "The run folder") and how many weights broadcasts it keeps."""
+
+    split_mb: float = option(0.0, "the recorder finishes the open archive piece (footer, summary, metadata) and "
+                                  "starts the next one once the piece holds this many MB (0: no split by size)",
+                             at_least=0)
+    split_s: float = option(0.0, "the recorder finishes the open archive piece and starts the next one once the "
+                                 "piece is this many seconds old (0: no split by age)", at_least=0)
+    weights_every: int = option(1, "archive only every k-th weights broadcast of each piece (its first and its "
+                                   "last are always kept; the others are counted as skipped in the recorder's "
+                                   "summary and the piece's metadata); 1: every one", at_least=1)
+
+    def __post_init__(self):
+        check_ranges(self, "record.")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
@@ -221,6 +238,12 @@ class RunConfig:
     actor_restarts: int = option(5, "`train`: restarts the launcher allows each crashed actor, waiting 1, 2, 4 "
                                     "... up to 30 s between them (0: an actor's crash ends the run)",
                                  at_least=0, at_most=1000)
+    learner_restarts: int = option(3, "`train`: restarts the launcher allows a crashed learner; it comes back from "
+                                      "its last resume state and catches up from the archive (0: its crash ends "
+                                      "the run)", at_least=0, at_most=100)
+    resume_every: float = option(30.0, "seconds between the learner's resume states (resume.safetensors: networks, "
+                                       "optimizer, counters, RNG), which a restarted learner and `train --resume` "
+                                       "start from (0: only at start and at the budget)", at_least=0)
     force_actors: bool = option(False, "start --actors processes even if that is more than this machine holds "
                                        "(4 per core, and ACTOR_MEMORY_MB of available memory each)")
     seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)", at_least=0)
@@ -233,6 +256,7 @@ class RunConfig:
     search: SearchConfig = option(SearchConfig(), "hill-climbing and ES hyperparameters")
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")
     eval: EvalConfig = option(EvalConfig(), "final evaluation")
+    record: RecordConfig = option(RecordConfig(), "the recorder: archive pieces, weights kept")
 
     def __post_init__(self):
         check_ranges(self)

@@ -130,6 +130,21 @@ class RunCredentials:
         return None
 
     @staticmethod
+    def find_role(endpoint: str) -> tuple[Credential, str] | None:
+        """The role user for the router on ``endpoint`` and the run it belongs to, for a tool that publishes
+        (``lanebus replay``): ``$LANEBUS_ROLE_CREDENTIALS`` if that file is this endpoint's, else the role file
+        of the run this user started there; None if neither."""
+        role = os.environ.get(ROLE_CREDENTIALS_ENV)
+        for path in ([Path(role)] if role else []) + [RunCredentials._paths(endpoint)[1]]:
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            if data.get("endpoint") == endpoint:
+                return Credential(data["user"], data["password"]), str(data.get("run", ""))
+        return None
+
+    @staticmethod
     def load_role(endpoint: str) -> Credential | None:
         """The role user of the run on ``endpoint`` (what the launcher hands its roles), if this user started it."""
         try:

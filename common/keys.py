@@ -16,7 +16,7 @@ import re
 __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
-    "validate_run_name",
+    "validate_run_name", "FAMILIES", "family", "with_run",
 ]
 
 ROOT = "lanebus"
@@ -126,6 +126,27 @@ def message_type(key: str) -> str:
     if len(parts) < 3 or parts[0] != ROOT or parts[2] not in _TYPE_OF_SEGMENT:
         raise ValueError(f"not a lanebus data key: {key!r}")
     return _TYPE_OF_SEGMENT[parts[2]]
+
+
+# The channel families: the segment after the run (``lanebus replay --topics`` picks among them).
+FAMILIES = tuple(_TYPE_OF_SEGMENT)
+
+
+def family(key: str) -> str:
+    """The family segment of a data key or of a rejected channel ('lanebus/r/rollout/3' and
+    'lanebus/r/rollout#rejected' -> 'rollout'); ValueError if it has none."""
+    parts = str(key).removesuffix(REJECTED_SUFFIX).split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ValueError(f"not a lanebus key: {key!r}")
+    return parts[2]
+
+
+def with_run(key: str, run: str) -> str:
+    """``key`` under another run: ('lanebus/a/rollout/3', 'b') -> 'lanebus/b/rollout/3'."""
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ValueError(f"not a lanebus key: {key!r}")
+    return "/".join([ROOT, validate_run_name(run), *parts[2:]])
 
 
 REJECTED_SUFFIX = "#rejected"

@@ -1,8 +1,11 @@
 """The run folder's layout, in one place: what `lanebus train` writes and every role and tool reads.
 
     runs/<run>-<YYYYmmdd-HHMMSS>/
-        archive.mcap            every message of the run (the recorder)
+        archive.mcap            every message of the run (the recorder); its first piece if it was split
+        archive_0001.mcap, ...  the next pieces (--record.split-mb, --record.split-s, a restarted recorder)
+        archive-index.json      the archive's pieces in order (common/archive_index.py)
         checkpoint.safetensors  the learner's acting network (safetensors, never pickle)
+        resume.safetensors      the learner's whole state, saved every --resume-every s (a restart starts there)
         config.json             the resolved config every role read
         learner_summary.json    the learner's counters (the learner)
         recorder_summary.json   what the archive holds per key, rejected payloads, sequence gaps (the recorder)
@@ -19,11 +22,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["RunFolder", "ARCHIVE_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "RECORDER_SUMMARY_NAME",
+__all__ = ["RunFolder", "ARCHIVE_NAME", "ARCHIVE_INDEX_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "RESUME_NAME", "RECORDER_SUMMARY_NAME",
            "SUMMARY_NAME"]
 
 ARCHIVE_NAME = "archive.mcap"
+ARCHIVE_INDEX_NAME = "archive-index.json"  # common/archive_index.py names it from ARCHIVE_NAME
 CHECKPOINT_NAME = "checkpoint.safetensors"
+RESUME_NAME = "resume.safetensors"
 CONFIG_NAME = "config.json"
 LEARNER_SUMMARY_NAME = "learner_summary.json"
 SUMMARY_NAME = "summary.json"
@@ -48,7 +53,9 @@ class RunFolder:
         return cls(path)
 
     archive = property(lambda self: self.root / ARCHIVE_NAME)
+    archive_index = property(lambda self: self.root / ARCHIVE_INDEX_NAME)
     checkpoint = property(lambda self: self.root / CHECKPOINT_NAME)
+    resume = property(lambda self: self.root / RESUME_NAME)
     config = property(lambda self: self.root / CONFIG_NAME)
     learner_summary = property(lambda self: self.root / LEARNER_SUMMARY_NAME)
     recorder_summary = property(lambda self: self.root / RECORDER_SUMMARY_NAME)

@@ -25,8 +25,10 @@ ROLES = {
     "actor": "one actor process: drives an env and publishes rollouts (started by train)",
     "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
     "record": "the recorder process: archives every message of a run to MCAP (started by train)",
-    "inspect": "print an MCAP archive's channels, message counts, time span, schemas, metadata and whether it was "
-               "finished",
+    "inspect": "print an MCAP archive's channels (counts, rates, sizes, sequence gaps), policy versions, run "
+               "config, time span, schemas, metadata and whether it was finished",
+    "replay": "publish archived messages back onto the bus (their original bytes, in log-time order) at the "
+              "recorded pace or faster, under their run name or a new one",
     "recover": "rewrite every complete message of an unfinished archive (a killed recorder's) into a finished one",
     "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
 }
@@ -51,6 +53,26 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("archive", help="path of an .mcap file written by the recorder")
             p.add_argument("--json", action="store_true", help="print the summary as JSON")
             continue
+        if name == "replay":
+            from deploy.replay import ReplayConfig
+
+            p.formatter_class = argparse.RawDescriptionHelpFormatter
+            p.description = ("Publish archived messages back onto the bus: each on its channel's key, its bytes\n"
+                             "unchanged, in log-time order across the files, reliable and blocking (none is dropped),\n"
+                             "so a recorder, a learner or any subscriber takes them as it took the live run's.")
+            p.epilog = ("Against a run started by `lanebus train`, replay presents the run's role credentials\n"
+                        "($LANEBUS_ROLE_CREDENTIALS, else the role file of the run you started on --bus.connect); that\n"
+                        "run's router lets only its launcher publish on its control key, so those are skipped. With\n"
+                        "--bus.auth false it presents none; --bus.listen is not used. At the end it prints how many\n"
+                        "messages went out per family. A truncated or corrupt file is refused before anything is sent.\n\n"
+                        "  lanebus replay runs/local-*/archive.mcap --run again --speed 10\n"
+                        "  lanebus replay a.mcap b.mcap --fast --topics rollout,weights --start 30 --end 90")
+            p.add_argument("archives", nargs="+", metavar="ARCHIVE",
+                           help="MCAP files written by the recorder (unfinished ones too), merged by log time")
+            p.add_argument("--fast", action="store_true", help="as fast as the bus takes them: --speed 0")
+            p.add_argument("--quiet", action="store_true", help="no progress bar")
+            add_arguments(p, ReplayConfig)
+            continue
         if name == "recover":
             p.add_argument("broken", help="the unfinished .mcap file")
             p.add_argument("fixed", nargs="?", help="where to write the finished copy (default: BROKEN with "
@@ -59,12 +81,22 @@ def build_parser() -> argparse.ArgumentParser:
         _config_args(p)
         if name == "train":
             p.add_argument("--quiet", action="store_true", help="no progress bars or summary table")
+            p.add_argument("--resume", metavar="RUN_DIR",
+                           help="continue a run that was stopped or killed: its config.json (flags override it, "
+                                "e.g. a larger --steps), its learner from resume.safetensors, its archive into "
+                                "the next piece, new actors")
         elif name == "actor":
             p.add_argument("--id", type=int, required=True, help="this actor's id, 0..actors-1")
         elif name == "learner":
             p.add_argument("--run-dir", required=True, help="folder for the checkpoint and the summary")
+            p.add_argument("--resume", action="store_true",
+                           help="start from the run folder's resume.safetensors and catch up from its archive "
+                                "(how the launcher restarts a crashed learner)")
         elif name == "record":
-            p.add_argument("--archive", required=True, help="path of the .mcap file to write")
+            p.add_argument("--archive", required=True,
+                           help="path of the archive's first piece (.mcap); later pieces (NAME_0001.mcap, ...) and "
+                                "NAME-index.json go beside it, and a recorder started again on the same path "
+                                "(its predecessor crashed) adds the next piece and never overwrites one")
             p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"],
                            help="MCAP chunk compression (default: zstd)")
         elif name == "eval":
@@ -85,7 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
 def resolve_config(args: argparse.Namespace) -> RunConfig:
     """Defaults < the --config file (for eval: else the checkpoint's own config) < flags."""
     data: dict = {}
-    if not args.config and getattr(args, "checkpoint", None):
+    if not args.config and getattr(args, "resume", None) and isinstance(args.resume, str):
+        config = Path(args.resume) / "config.json"
+        if not config.is_file():
+            raise FileNotFoundError(f"--resume {args.resume}: no config.json there; is it a lanebus run folder?")
+        data = json.loads(config.read_text())
+    elif not args.config and getattr(args, "checkpoint", None):
         from common.weights import load_checkpoint
 
         data = load_checkpoint(args.checkpoint)[1].get("config", {})
@@ -93,6 +130,12 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         path = Path(args.config)
         data = json.loads(path.read_text()) if path.suffix == ".json" else load_toml(path)
     return from_dict(RunConfig, merge(data, overrides_from_args(args)))
+
+
+def _replay_config(args: argparse.Namespace):
+    from deploy.replay import replay_config
+
+    return replay_config(args)
 
 
 def _sigterm_as_interrupt() -> None:
@@ -125,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             kept, size = recover(broken, fixed)
             print(f"recovered {kept} messages from {broken} ({size / 1e6:.2f} MB) into {fixed}")
             return 0
-        cfg = resolve_config(args)
+        cfg = resolve_config(args) if args.role != "replay" else _replay_config(args)
         if args.role == "train":
             from common.config import check_actor_count
 
@@ -139,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.role == "train":
             from deploy.launcher import train
 
-            train(cfg, quiet=args.quiet)
+            train(cfg, quiet=args.quiet, resume=args.resume)
         elif args.role == "actor":
             from actors.main import run_actor
 
@@ -147,7 +190,11 @@ def main(argv: list[str] | None = None) -> int:
         elif args.role == "learner":
             from learner.main import run_learner
 
-            run_learner(cfg, args.run_dir)
+            run_learner(cfg, args.run_dir, resume=args.resume)
+        elif args.role == "replay":
+            from deploy.replay import replay
+
+            print(replay(args.archives, cfg, progress=not args.quiet).format())
         elif args.role == "record":
             from deploy.recorder import run_recorder
 
@@ -172,10 +219,11 @@ def main(argv: list[str] | None = None) -> int:
             print("lanebus train: interrupted; every role was stopped and the archive finished", file=sys.stderr)
         return 130
     except Exception as exc:
+        from common.archive import ArchiveError
         from common.bus import BusError
         from deploy.launcher import RunFailed
 
-        if isinstance(exc, (BusError, RunFailed, TimeoutError)):
+        if isinstance(exc, (ArchiveError, BusError, RunFailed, TimeoutError)):
             print(f"lanebus {args.role}: error: {exc}", file=sys.stderr)
             return 1
         raise

@@ -21,12 +21,14 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
+from common.algorithms import algorithm
 from common.bus import Bus
 from common.config import DEFAULT_ENDPOINT, BusConfig, RunConfig, auto_actor_count, check_actor_count
 from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
@@ -142,42 +144,61 @@ def _wait_alive(watch: _Watch, who: list[tuple[str, int]], roles: list[_Role], t
             watch.cond.wait(0.1)
 
 
+@dataclass
+class _Slot:
+    """A supervised role: how to start it again, and the process now in it."""
+
+    name: str
+    kind: str          # "actor", "learner" or "recorder": whose restart budget applies
+    verb: str          # the `lanebus` verb that runs it
+    extra: list[str]   # its arguments; a restart adds ``restart_extra``
+    role: "_Role"
+    restart_extra: tuple[str, ...] = ()
+
+
 class _Supervisor:
-    """Restarts a crashed actor (any exit before the run finished), waiting 1, 2, 4 ... up to 30 s between
-    an actor's restarts, at most ``budget`` restarts per actor; a learner or recorder that exits, or an
-    actor past its budget, ends the run with the failing role named. Every restart is logged and kept."""
+    """Restarts a crashed actor, learner or recorder (any exit before the run finished), waiting 1, 2, 4 ...
+    up to 30 s between one role's restarts, at most ``budgets[kind]`` restarts per role: an actor comes back
+    as a new process under its id; the learner from its resume state (``--resume``), catching up from the
+    archive; the recorder into the next archive piece. A role past its budget ends the run with the
+    failing role named. Every restart is logged and kept (summary.json's ``restarts``)."""
 
-    def __init__(self, budget: int, start, out, t0: float):
-        self.budget, self.start, self.out, self.t0 = budget, start, out, t0
+    def __init__(self, budgets: dict[str, int], start, out, t0: float, slots: list[_Slot]):
+        self.budgets, self.start, self.out, self.t0 = budgets, start, out, t0
+        self.slots = {s.name: s for s in slots}
         self.restarts: dict[str, list[dict]] = {}
-        self.pending: dict[int, float] = {}  # actor index -> when to start it again
+        self.pending: dict[str, float] = {}  # slot name -> when to start it again
 
-    def check(self, actors: list, roles: list) -> None:
-        if any(r.proc.poll() is not None for r in roles if r not in actors):
-            raise RunFailed(_which_failed(roles))
-        for i, a in enumerate(actors):
-            if a.proc.poll() is None or i in self.pending:
+    def role(self, name: str) -> "_Role":
+        return self.slots[name].role
+
+    def check(self, roles: list) -> None:
+        for slot in self.slots.values():
+            proc = slot.role.proc
+            if proc.poll() is None or slot.name in self.pending:
                 continue
-            past = self.restarts.setdefault(a.name, [])
-            if len(past) >= self.budget:
-                raise RunFailed(f"{a.name} failed {len(past) + 1} times (--actor-restarts {self.budget})\n"
-                                + _which_failed(roles, settle_s=0.0))
+            past = self.restarts.setdefault(slot.name, [])
+            budget = self.budgets.get(slot.kind, 0)
+            if len(past) >= budget:
+                flag = f"--{slot.kind}-restarts {budget}"
+                raise RunFailed((f"{slot.name} failed {len(past) + 1} times ({flag})\n" if past else "")
+                                + _which_failed(roles, settle_s=0.0 if past else 2.0, culprit=slot.role))
             delay = min(2.0 ** len(past), 30.0)
-            past.append({"exit_code": a.proc.returncode, "at_s": round(time.monotonic() - self.t0, 1),
+            past.append({"exit_code": proc.returncode, "at_s": round(time.monotonic() - self.t0, 1),
                          "restart_after_s": delay})
-            self.out(f"\nlanebus: {a.name} exited with code {a.proc.returncode}; restarting it in {delay:.0f} s "
-                     f"(restart {len(past)} of {self.budget})")
-            self.pending[i] = time.monotonic() + delay
-        for i, when in list(self.pending.items()):
+            self.out(f"\nlanebus: {slot.name} exited with code {proc.returncode}; restarting it in {delay:.0f} s "
+                     f"(restart {len(past)} of {budget})")
+            self.pending[slot.name] = time.monotonic() + delay
+        for name, when in list(self.pending.items()):
             if time.monotonic() >= when:
-                old = actors[i]
-                old.end()
-                roles.remove(old)
-                actors[i] = self.start(old.name, "actor", ["--id", str(i)])
-                del self.pending[i]
+                slot = self.slots[name]
+                slot.role.end()
+                roles.remove(slot.role)
+                slot.role = self.start(slot.name, slot.verb, slot.extra + list(slot.restart_extra))
+                del self.pending[name]
 
 
-def _which_failed(roles: list[_Role], settle_s: float = 2.0) -> str:
+def _which_failed(roles: list[_Role], settle_s: float = 2.0, culprit: _Role | None = None) -> str:
     """Name the role that failed, not the first one seen gone: when the learner crashes, the actors
     notice it left and exit cleanly, often before the launcher looks. A role with a non-zero exit code
     is blamed first (learner, recorder, then actors); the others' states follow."""
@@ -185,7 +206,8 @@ def _which_failed(roles: list[_Role], settle_s: float = 2.0) -> str:
     while time.monotonic() < deadline and any(r.proc.poll() is None for r in roles):
         time.sleep(0.1)
     exited = [r for r in roles if r.proc.poll() is not None]
-    culprit = next((r for r in exited if r.proc.returncode != 0), exited[0])
+    if culprit is None or culprit.proc.returncode == 0:
+        culprit = next((r for r in exited if r.proc.returncode != 0), culprit or exited[0])
     others = ", ".join(f"{r.name} {'exited with code ' + str(r.proc.returncode) if r.proc.poll() is not None else 'running'}"
                        for r in roles if r is not culprit)
     return (f"{culprit.name} exited with code {culprit.proc.returncode} before the run finished"
@@ -201,10 +223,26 @@ def roles_endpoint(bus: BusConfig) -> BusConfig:
     return bus
 
 
-def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> dict:
-    """Run learner, actors and recorder to the step budget, then evaluate; returns the summary."""
+def resumable(run_dir: str | Path) -> RunFolder:
+    """The run folder ``train --resume`` continues; RunFailed naming what is missing."""
+    folder = RunFolder(Path(run_dir))
+    for need, what in [(folder.config, "its config.json"), (folder.resume, "a resume state (resume.safetensors)")]:
+        if not need.is_file():
+            raise RunFailed(f"--resume {run_dir}: the folder has no {what}; is it a lanebus run folder of a "
+                            "rollout algorithm (dqn, reinforce, ppo)?")
+    return folder
+
+
+def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, resume: str | Path | None = None) -> dict:
+    """Run learner, actors and recorder to the step budget, then evaluate; returns the summary.
+
+    ``resume``: a run folder to continue (its learner from its resume state, its archive into new pieces)."""
     cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors), bus=roles_endpoint(cfg.bus))
     check_actor_count(cfg)
+    if resume is not None:
+        resumable(resume)
+        if algorithm(cfg.algo).search:
+            raise RunFailed(f"--resume: algo={cfg.algo!r} is gradient-free search, which cannot resume yet")
     role_cmd = [sys.executable, "-m", "deploy.cli"]
     watch = _Watch()
     roles: list[_Role] = []
@@ -220,7 +258,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
     creds = RunCredentials.create(cfg.bus.listen, cfg.run) if cfg.bus.auth and not cfg.bus.config_file else None
     try:
         with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen, credentials=creds) as bus:
-            folder = RunFolder.create(cfg.out, cfg.run)  # only once the router is up: a failed start leaves no folder
+            # only once the router is up: a failed start leaves no folder
+            folder = RunFolder(Path(resume)) if resume is not None else RunFolder.create(cfg.out, cfg.run)
             run_dir = folder.root
             folder.config.write_text(dumps_json(cfg))
             watch.checkpoint = folder.checkpoint
@@ -230,17 +269,25 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
             control = bus.publisher(keys.control(cfg.run))
             out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
             try:
-                recorder = start("recorder", "record", ["--archive", str(folder.archive)])
+                recorder_args = ["--archive", str(folder.archive)]
+                recorder = start("recorder", "record", recorder_args)
                 _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
-                learner = start("learner", "learner", ["--run-dir", str(run_dir)])
+                learner_args = ["--run-dir", str(run_dir)]
+                learner = start("learner", "learner", learner_args + (["--resume"] if resume is not None else []))
                 _wait_alive(watch, [("learner", 0)], roles, start_timeout)
                 actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
                 _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
                 t0 = time.monotonic()
-                supervisor = _Supervisor(cfg.actor_restarts, start, out, t0)
+                search = algorithm(cfg.algo).search  # a search learner has no resume state yet
+                supervisor = _Supervisor(
+                    {"actor": cfg.actor_restarts, "learner": 0 if search else cfg.learner_restarts, "recorder": 3},
+                    start, out, t0,
+                    [_Slot("recorder", "recorder", "record", recorder_args, recorder),
+                     _Slot("learner", "learner", "learner", learner_args, learner, ("--resume",))]
+                    + [_Slot(a.name, "actor", "actor", ["--id", str(i)], a) for i, a in enumerate(actors)])
                 with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True, desc="train") as bar:
                     while not watch.finished.wait(0.25):
-                        supervisor.check(actors, roles)
+                        supervisor.check(roles)
                         m = watch.learner
                         bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
                         bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
@@ -252,6 +299,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0) -> 
                     bar.n = cfg.steps
                     bar.refresh()
                 train_s = time.monotonic() - t0
+                learner, recorder = supervisor.role("learner"), supervisor.role("recorder")
+                actors = [supervisor.role(a.name) for a in actors]
                 control.put(wire.encode(wire.Control(command=wire.Control.STOP, role="actor", wall_time=time.time(),
                                                      reason="budget reached")))  # actors first: the learner
                 for a in actors:                                                  # still counts what they sent
@@ -319,7 +368,8 @@ def _archive_check(run: str, learner: dict, recorder: dict) -> dict:
     if fitness < learner.get("search/fitness_received", 0):
         missing["fitness"] = int(learner["search/fitness_received"] - fitness)
     return {"complete": not missing, "missing": missing, "seq_gaps": recorder.get("seq_gaps", {}),
-            "messages": sum(counts.values())}
+            "messages": sum(counts.values()), "pieces": len(recorder.get("pieces", [])) or 1,
+            "weights_skipped": sum(recorder.get("skipped", {}).values())}
 
 
 def format_summary(summary: dict) -> str:
@@ -330,6 +380,11 @@ def format_summary(summary: dict) -> str:
              f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
              f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
              f"lanebus inspect {summary['archive']})"]
+    if check.get("pieces", 1) > 1:  # split (--record.split-*) or restarted: common/archive_index.py reads it whole
+        lines.append(f"archive in {check['pieces']} pieces, listed in "
+                     f"{RunFolder(Path(summary['archive']).parent).archive_index}")
+    if check.get("weights_skipped"):
+        lines.append(f"{check['weights_skipped']} weights broadcasts not archived (--record.weights-every)")
     if summary.get("rejected"):
         lines.append("rejected messages (counted, never used): " + "; ".join(
             f"{who}: " + ", ".join(f"{k} {v}" for k, v in reasons.items())

@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from common.config import DQNConfig
 from common.networks import q_network
 from learner.replay import Batch, ReplayBuffer
+from learner.resume import numpy_rng_state, set_numpy_rng_state
 
 __all__ = ["td_target", "td_loss", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
@@ -135,14 +136,37 @@ class DQNTrainer:
         self.replay = ReplayBuffer(cfg.buffer_size, obs_shape, cfg.n_step, cfg.gamma)
         self.rng = np.random.default_rng(seed)
         self.version = 0
+        self.inserted = 0  # transitions observed (the updates ratio counts these, not refilled ones)
         self.last: dict[str, float] = {}
 
     def observe(self, msg, arrays) -> None:
         self.replay.add_rollout(arrays["observations"], arrays["actions"], arrays["rewards"], msg.terminated)
+        self.inserted += len(arrays["actions"])
+
+    def refill(self, msg, arrays) -> None:
+        """A transition a previous learner process already counted (read back from the run's archive): into
+        replay, not into the counts."""
+        self.replay.add_rollout(arrays["observations"], arrays["actions"], arrays["rewards"], msg.terminated)
+
+    def save_state(self, state) -> None:
+        """Into a :class:`learner.resume.ResumeState`: both networks, Adam, counters, the sampling RNG."""
+        state.add_module("q", self.nets.q)
+        state.add_module("q_target", self.nets.q_target)
+        state.add_optimizer("opt", self.nets.opt)
+        state.meta["trainer"] = {"updates": self.nets.updates, "version": self.version, "inserted": self.inserted,
+                                 "rng": numpy_rng_state(self.rng)}
+
+    def load_state(self, state) -> None:
+        state.load_module("q", self.nets.q)
+        state.load_module("q_target", self.nets.q_target)
+        state.load_optimizer("opt", self.nets.opt)
+        t = state.meta["trainer"]
+        self.nets.updates, self.version, self.inserted = int(t["updates"]), int(t["version"]), int(t["inserted"])
+        set_numpy_rng_state(self.rng, t["rng"])
 
     def train(self, max_updates: int = 64) -> int:
         """Do up to ``max_updates`` of the updates that are due; returns how many were done."""
-        due = updates_due(self.replay.inserted, self.cfg) - self.nets.updates
+        due = updates_due(self.inserted, self.cfg) - self.nets.updates
         done = 0
         while done < min(due, max_updates):
             self.last = self.nets.update(self.replay.sample(self.cfg.batch_size, self.rng))

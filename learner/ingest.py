@@ -75,10 +75,29 @@ class RolloutIngest:
             self.received[msg.actor_id] += 1
         self.queue.put((msg, arrays))
 
-    def restarted(self, actor_id: int) -> None:
-        """A new process took the actor's id: its sequence numbers start again from 0."""
+    def state(self) -> dict:
+        """Where every actor's numbering stands, as JSON (a resumed learner goes on from it)."""
         with self._lock:
-            self.expected.pop(actor_id, None)
+            return {"expected": {str(a): n for a, n in self.expected.items()},
+                    "epochs": {str(a): e for a, e in self.epochs.items()},
+                    "received": {str(a): n for a, n in self.received.items()},
+                    "restarts": {str(a): n for a, n in self.restarts.items()},
+                    "gaps": self.gaps, "out_of_order": self.out_of_order}
+
+    def load_state(self, state: dict) -> None:
+        with self._lock:
+            self.expected = {int(a): int(n) for a, n in state["expected"].items()}
+            self.epochs = {int(a): int(e) for a, e in state["epochs"].items()}
+            self.received = Counter({int(a): int(n) for a, n in state["received"].items()})
+            self.restarts = Counter({int(a): int(n) for a, n in state["restarts"].items()})
+            self.gaps, self.out_of_order = int(state["gaps"]), int(state["out_of_order"])
+
+    def already_taken(self, msg) -> bool:
+        """True if this actor process's piece is older than the next one expected (seen before)."""
+        with self._lock:
+            epoch = self.epochs.get(msg.actor_id)
+            return epoch is not None and (msg.actor_epoch < epoch or
+                                          (msg.actor_epoch == epoch and msg.seq < self.expected.get(msg.actor_id, 0)))
 
     def drain(self, timeout: float = 0.0, limit: int = 10_000) -> list:
         """Everything queued (up to ``limit``), waiting up to ``timeout`` for the first item."""

@@ -28,7 +28,9 @@ from common.run_folder import RunFolder
 from common.validation import RolloutLimits, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
+from learner.catch_up import CatchUp, archive_pieces
 from learner.ingest import RolloutIngest
+from learner.resume import ResumeState
 from learner.selection import BestWeights
 
 __all__ = ["Learner", "run_learner"]
@@ -41,19 +43,24 @@ CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
 class Learner(Role):
     role = "learner"
 
-    def __init__(self, cfg: RunConfig, run_dir: str | Path):
+    def __init__(self, cfg: RunConfig, run_dir: str | Path, resume: bool = False):
         super().__init__(cfg, 0)
         self.folder = RunFolder(Path(run_dir))
+        self.resume = resume
+        self.saved_at = 0.0
+        self.resumes_saved = 0
+        self.catch_up: CatchUp | None = None  # set while a resumed learner reads what it missed
         self.env_steps = self.episodes = self.weights_published = 0
         self.lag_sum = self.lag_max = 0
         self.recent_returns: deque[float] = deque(maxlen=20)
         self.recent_crashes: deque[float] = deque(maxlen=20)
         self.finished = False
         self.env = None  # made in setup()
-        self.actors_seen: set[int] = set()
         self.actor_epochs: dict[int, int] = {}
         self.received_steps: Counter[int] = Counter()  # env steps taken in, per actor id
         self.credit_sent, self.credit_at = (-1, -1), 0.0
+        self.restarts = 0  # times this run's learner came back from its resume state
+        self.caught_up: dict[str, float] = {}
 
     def setup(self) -> None:
         self.folder.root.mkdir(parents=True, exist_ok=True)
@@ -63,6 +70,8 @@ class Learner(Role):
         self.selector = BestWeights(self.env, self.cfg.eval)
         limits = RolloutLimits.for_run(self.cfg, obs_shape, n_actions, max_episode_steps(self.env), unroll(self.cfg))
         self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
+        if self.resume:
+            self._load_resume_state()
         self.current_weights = self._weights_message()
 
     def declare(self) -> None:
@@ -71,15 +80,70 @@ class Learner(Role):
         self.credit_pub = bus.publisher(keys.credit(run))
         self.status_pub = bus.publisher(keys.status(run))
         bus.serve(keys.weights(run), lambda: self.current_weights)
-        bus.subscribe(keys.rollouts(run), "Rollout", self.ingest.on_message)
-        bus.watch_alive(keys.all_alive(run), self._on_alive)
+        bus.subscribe(keys.rollouts(run), "Rollout", self._on_rollout)
 
-    def _on_alive(self, key: str, is_alive: bool) -> None:
-        role, ident = keys.alive_role(key)
-        if role == "actor" and is_alive and ident in self.actors_seen:
-            self.ingest.restarted(ident)  # a new process under a known id counts its pieces from 0
-        if role == "actor" and is_alive:
-            self.actors_seen.add(ident)
+    def _on_rollout(self, key: str, msg) -> None:
+        catch_up = self.catch_up
+        if catch_up is None or not catch_up.hold(key, msg):
+            self.ingest.on_message(key, msg)
+
+    # --- coming back: the resume state and the archive ----------------------------------------------
+    def save_resume_state(self) -> None:
+        """Everything a restarted learner needs, written atomically (learner/resume.py)."""
+        state = ResumeState()
+        state.add_torch_rng()
+        self.trainer.save_state(state)
+        sel = self.selector
+        if sel.best_state is not None:
+            state.add_tensors("best", sel.best_state)
+        state.meta["selector"] = {"best_score": sel.best_score if sel.best_state is not None else None,
+                                  "best_updates": sel.best_updates, "next": sel._next, "scores": sel.scores}
+        state.meta["learner"] = {
+            "env_steps": self.env_steps, "episodes": self.episodes, "weights_published": self.weights_published,
+            "lag_sum": self.lag_sum, "lag_max": self.lag_max, "recent_returns": list(self.recent_returns),
+            "recent_crashes": list(self.recent_crashes),
+            "actor_epochs": {str(a): e for a, e in self.actor_epochs.items()},
+            "received_steps": {str(a): n for a, n in self.received_steps.items()},
+            "restarts": self.restarts}
+        state.meta["ingest"] = self.ingest.state()
+        state.save(self.folder.resume)
+        self.saved_at = time.monotonic()
+        self.resumes_saved += 1
+
+    def _load_resume_state(self) -> None:
+        state = ResumeState.load(self.folder.resume)
+        state.load_torch_rng()
+        self.trainer.load_state(state)
+        s, sel = state.meta["selector"], self.selector
+        if s["best_score"] is not None:
+            sel.best_state, sel.best_score = state.group("best"), float(s["best_score"])
+        sel.best_updates, sel._next, sel.scores = int(s["best_updates"]), int(s["next"]), int(s["scores"])
+        m = state.meta["learner"]
+        self.env_steps, self.episodes, self.weights_published = m["env_steps"], m["episodes"], m["weights_published"]
+        self.lag_sum, self.lag_max = m["lag_sum"], m["lag_max"]
+        self.recent_returns.extend(m["recent_returns"])
+        self.recent_crashes.extend(m["recent_crashes"])
+        self.actor_epochs = {int(a): e for a, e in m["actor_epochs"].items()}
+        self.received_steps = Counter({int(a): n for a, n in m["received_steps"].items()})
+        self.restarts = m["restarts"] + 1  # this process is one more
+        self.ingest.load_state(state.meta["ingest"])
+        self.catch_up = CatchUp(self.ingest, self.trainer, archive_pieces(self.folder.root))
+        log.info("resumed at %d env steps, %d updates, version %d", self.env_steps, self.trainer.updates,
+                 self.trainer.version)
+
+    def _catch_up(self) -> None:
+        """Read the run's archive: refill replay with what the previous process had, take in what it missed,
+        then let the rollouts held meanwhile through; versions go on above any the archive holds."""
+        catch_up = self.catch_up
+        time.sleep(catch_up.flush_wait_s)  # the recorder flushes every second: what came before we subscribed is on disk
+        newest = catch_up.read(self.stop)
+        self.trainer.version = max(self.trainer.version, newest) + 1  # actors ignore weights older than theirs
+        for msg, arrays in self.ingest.drain(limit=10**9):
+            self._take(msg, arrays)
+        catch_up.release()
+        self.catch_up = None
+        self.caught_up = catch_up.stats()
+        log.info("caught up from the archive: %s", self.caught_up)
 
     def _weights_message(self):
         t = self.trainer
@@ -105,7 +169,8 @@ class Learner(Role):
         t, ingested = self.trainer, self.ingest.stats()
         pieces = max(ingested["ingest/rollouts"], 1.0)
         values = {
-            **t.metrics(), **ingested, **self.selector.metrics(),
+            **t.metrics(), **ingested, **self.selector.metrics(), **self.caught_up,
+            "learner/restarts": self.restarts, "learner/resume_states": self.resumes_saved,
             "learner/env_steps": self.env_steps, "learner/episodes": self.episodes,
             "learner/steps_per_s": self.env_steps / self.elapsed, "learner/updates": t.updates,
             "learner/updates_per_s": t.updates / self.elapsed, "policy/version": t.version,
@@ -156,12 +221,16 @@ class Learner(Role):
                         {"algo": t.algo, "version": t.version, "updates": t.updates, "env_steps": self.env_steps,
                          "config": to_dict(self.cfg), "selected": "best" if best else "final",
                          "selected_updates": sel.best_updates if best else t.updates})
+        self.save_resume_state()  # a resumed finished run knows it is done
         self.status_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
                                                       reason=f"budget of {self.cfg.steps} env steps reached")))
 
     def loop(self) -> None:
+        if self.catch_up is not None:
+            self._catch_up()
         self.publish_weights()
         self.publish_credit(force=True)
+        self.save_resume_state()
         while not self.stop.is_set():
             for msg, arrays in self.ingest.drain(timeout=0.005):
                 self._take(msg, arrays)
@@ -169,9 +238,13 @@ class Learner(Role):
                 self._train_step()
             if self.finished:
                 self.publish_credit()  # the repeats go on: actors learn of the end from FINISHED
+            elif self.cfg.resume_every > 0 and time.monotonic() - self.saved_at > self.cfg.resume_every:
+                self.save_resume_state()
             self.tick()
 
     def finish(self) -> dict:
+        if not self.finished and self.catch_up is None:
+            self.save_resume_state()  # stopped before the budget: `train --resume` goes on from here
         summary = self.publish_metrics(final=True)
         summary["learner/finished"] = float(self.finished)
         return summary
@@ -181,14 +254,19 @@ class Learner(Role):
             self.env.close()
 
 
-def run_learner(cfg: RunConfig, run_dir: str | Path) -> dict:
-    """Run ``cfg.algo``'s learner role until STOP; writes learner_summary.json and returns it."""
+def run_learner(cfg: RunConfig, run_dir: str | Path, resume: bool = False) -> dict:
+    """Run ``cfg.algo``'s learner role until STOP; writes learner_summary.json and returns it.
+
+    ``resume``: start from the run folder's resume state and catch up from its archive."""
     if algorithm(cfg.algo).search:
         from learner.search import SearchLearner
 
+        if resume:
+            raise ValueError(f"algo={cfg.algo!r}: gradient-free search learners cannot resume yet (a generation's "
+                             "scores are not in a resume state); start a new run")
         role = SearchLearner(cfg, run_dir)
     else:
-        role = Learner(cfg, run_dir)
+        role = Learner(cfg, run_dir, resume=resume)
     summary = role.run()
     RunFolder(Path(run_dir)).learner_summary.write_text(json.dumps(summary, indent=2, sort_keys=True))
     return summary

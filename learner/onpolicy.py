@@ -179,3 +179,29 @@ class OnPolicyTrainer:
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.policy.state_dict()
+
+    def parts(self) -> tuple[dict[str, torch.nn.Module], dict[str, torch.optim.Optimizer]]:
+        """The networks and optimizers a resume state holds (subclasses add theirs)."""
+        return {"policy": self.policy}, {}
+
+    def refill(self, msg, arrays) -> None:
+        """On-policy data an earlier learner process already used: nothing to refill."""
+
+    def save_state(self, state) -> None:
+        """Into a :class:`learner.resume.ResumeState`; a batch still being gathered is not kept (the
+        restarted learner starts a fresh one)."""
+        modules, optimizers = self.parts()
+        for name, m in modules.items():
+            state.add_module(name, m)
+        for name, o in optimizers.items():
+            state.add_optimizer(name, o)
+        state.meta["trainer"] = {"updates": self.updates, "version": self.version, "inserted": self.inserted}
+
+    def load_state(self, state) -> None:
+        modules, optimizers = self.parts()
+        for name, m in modules.items():
+            state.load_module(name, m)
+        for name, o in optimizers.items():
+            state.load_optimizer(name, o)
+        t = state.meta["trainer"]
+        self.updates, self.version, self.inserted = int(t["updates"]), int(t["version"]), int(t["inserted"])

@@ -50,6 +50,9 @@ class PPOTrainer(OnPolicyTrainer):
         self.batch_steps = 0
         self.rng = np.random.default_rng(seed)
 
+    def parts(self):
+        return {"policy": self.policy, "value": self.value}, {"opt": self.opt}
+
     def observe(self, msg, arrays) -> None:
         piece = self.admit(msg, arrays)
         if piece is not None:

@@ -52,6 +52,12 @@ class ReinforceTrainer(OnPolicyTrainer):
         self.assembler = EpisodeAssembler()
         self.episodes: list[Piece] = []
 
+    def parts(self):
+        modules, optimizers = {"policy": self.policy}, {"opt": self.opt}
+        if self.value is not None:
+            modules["value"], optimizers["value_opt"] = self.value, self.value_opt
+        return modules, optimizers
+
     def observe(self, msg, arrays) -> None:
         piece = self.admit(msg, arrays)
         if piece is None:

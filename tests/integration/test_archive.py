@@ -117,3 +117,42 @@ def test_lanebus_recover_makes_a_killed_writers_file_whole_and_refuses_what_is_n
     junk.write_bytes(b"not an archive at all")
     bad = subprocess.run(cli + ["recover", str(junk)], capture_output=True, text=True)
     assert bad.returncode == 2 and "is not an MCAP file" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_inspect_shows_rates_sequence_gaps_per_producer_policy_versions_and_the_run_config(tmp_path):
+    import json
+
+    from common.config import RunConfig
+    from common.options import dumps_json, from_dict
+
+    cfg = from_dict(RunConfig, {"run": "seen", "env": {"id": "CartPole-v1"}, "steps": 5000, "actors": 2, "seed": 7})
+    t0, epoch_a, epoch_b = 1_765_000_000 * 10**9, 1_765_000_000 * 10**9, 1_765_000_005 * 10**9
+    path = tmp_path / "seen.mcap"
+    rollouts = [(0, epoch_a, s) for s in (0, 1, 2, 4, 5, 5, 6)]  # 3 is missing, 5 comes twice
+    rollouts += [(1, epoch_a, s) for s in range(4)] + [(1, epoch_b, s) for s in range(3)]  # actor 1 restarted
+    with ArchiveWriter(path, metadata={"config": {"json": dumps_json(cfg)}}) as w:
+        for i, (actor, epoch, seq) in enumerate(rollouts):
+            w.add(keys.rollout("seen", actor), wire.encode(wire.Rollout(actor_id=actor, seq=seq, actor_epoch=epoch,
+                                                                         policy_version=i % 4)), t0 + i * 10**8)
+        for i, version in enumerate((1, 2, 3, 5)):
+            w.add(keys.weights("seen"), wire.encode(wire.Weights(version=version)), t0 + i * 10**9)
+        for seq in (0, 2):
+            w.add(keys.fitness("seen", 0), wire.encode(wire.Fitness(actor_id=0, seq=seq, generation=4)), t0 + 5 * 10**9)
+        w.add(keys.control("seen"), wire.encode(wire.Control(command=wire.Control.STOP)), t0 + 10 * 10**9)
+    text = inspect_archive(path)
+    assert "run:       seen: algo dqn, env CartPole-v1, steps 5000, actors 2, seed 7" in text
+    assert "versions:  fitness 4..4 (1 distinct), rollout 0..3 (4 distinct), weights 1..5 (4 distinct)" in text
+    channels, sequences = text.split("sequence numbers per producer")
+    rows = {line.split()[0]: line.split()[1:] for line in channels.splitlines() if line.startswith("lanebus/")}
+    assert rows["lanebus/seen/rollout/0"] == ["lanebus.Rollout", "7", "0.70", "0.00"]  # 7 messages in 10 s
+    seq_rows = [line.split() for line in sequences.splitlines() if line.startswith("lanebus/")]
+    assert ["lanebus/seen/fitness/0", "0", "2", "1", "0"] in seq_rows  # first, last, missing, repeated
+    assert ["lanebus/seen/rollout/0", "0", "6", "1", "1"] in seq_rows
+    restarted = [r for r in seq_rows if r[0] == "lanebus/seen/rollout/1" and r[1].startswith("@")]
+    assert [r[2:] for r in restarted] == [["0", "3", "0", "0"], ["0", "2", "0", "0"]]  # two processes, no gap
+    data = json.loads(inspect_archive(path, as_json=True))
+    assert data["config"]["dqn"]["lr"] == cfg.dqn.lr and data["config"]["env"]["id"] == "CartPole-v1"
+    assert data["versions"]["weights"] == {"min": 1, "max": 5, "distinct": 4}
+    assert data["sequences"]["lanebus/seen/rollout/0"]["missing"] == 1
+    assert data["sequences"]["lanebus/seen/rollout/0"]["repeated"] == 1
+    assert data["channels"]["lanebus/seen/rollout/0"]["rate_per_s"] == 0.7 and data["finished"] is True
