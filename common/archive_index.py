@@ -25,8 +25,8 @@ from __future__ import annotations
 import heapq
 import json
 import os
-import sys
 import re
+import sys
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass

@@ -64,10 +64,13 @@ STALL_TOLERANCE_S = 60
 
 
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
-                 credentials: RunCredentials | Credential | None = None) -> zenoh.Config:
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = True) -> zenoh.Config:
     """The session's config. Without ``bus.config_file`` (which then decides everything about auth): a router
     given the run's ``credentials`` admits only their two users, with their access control; a client
-    presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py)."""
+    presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py).
+    ``shared_memory`` False: payloads over 3 KB go inline instead of through Zenoh's shared-memory pool, whose
+    buffers a local subscriber that has not read them yet loses when the publisher undeclares or exits
+    (``lanebus replay`` sends a burst and leaves)."""
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
     if not bus.config_file and bus.auth:
         if mode == "router" and isinstance(credentials, RunCredentials):
@@ -81,6 +84,8 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
             conf.insert_json5("transport/auth/usrpwd/user", json.dumps(who.user))
             conf.insert_json5("transport/auth/usrpwd/password", json.dumps(who.password))
     conf.insert_json5("mode", json.dumps(mode))
+    if not shared_memory:
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(STALL_TOLERANCE_S * 1000))  # ms
     conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
@@ -92,9 +97,9 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     return conf
 
 
-def _open(bus: BusConfig, mode: str, listen: str | None, credentials) -> zenoh.Session:
+def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_memory: bool = True) -> zenoh.Session:
     try:
-        return zenoh.open(zenoh_config(bus, mode, listen, credentials))
+        return zenoh.open(zenoh_config(bus, mode, listen, credentials, shared_memory))
     except zenoh.ZError as exc:
         where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
         hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
@@ -108,10 +113,10 @@ class Bus:
 
     def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
                  listen: str | None = None, token: bool = True,
-                 credentials: RunCredentials | Credential | None = None):
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = True):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
-        self.session = _open(bus, mode, listen, credentials)
+        self.session = _open(bus, mode, listen, credentials, shared_memory)
         self._declared: list = []
         self._token = None
         if token:

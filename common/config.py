@@ -17,7 +17,7 @@ from common.algorithms import ALGORITHMS, algo_help
 from common.options import ConfigError, check_ranges, option
 
 __all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
-           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig",
+           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig",
            "RunConfig", "auto_actor_count", "check_actor_count", "machine_actor_limit", "ConfigError"]
 
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
@@ -226,6 +226,21 @@ class RecordConfig:
 
 
 @dataclass(frozen=True)
+class OfflineConfig:
+    """`lanebus learn --from ARCHIVE`: DQN from archived rollouts, no actor running (batch RL)."""
+
+    method: str = option("cql", "'dqn': plain DQN on the archived transitions; 'cql': DQN plus CQL(H)'s "
+                                "regularizer alpha*(logsumexp_a Q(x,a) - Q(x,a_data)), which keeps the greedy "
+                                "policy on actions the data took", choices=("dqn", "cql"))
+    cql_alpha: float = option(1.0, "'cql': weight alpha of the regularizer", above=0)
+    updates: int = option(20000, "SGD updates (mini-batches of dqn.batch-size) over the fixed data", at_least=1)
+    log_every: int = option(500, "updates between metrics (and weights) written to the run's archive", at_least=1)
+
+    def __post_init__(self):
+        check_ranges(self, "offline.")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
@@ -252,6 +267,7 @@ class RunConfig:
     dqn: DQNConfig = option(DQNConfig(), "DQN hyperparameters")
     reinforce: ReinforceConfig = option(ReinforceConfig(), "REINFORCE hyperparameters")
     ppo: PPOConfig = option(PPOConfig(), "PPO hyperparameters")
+    offline: OfflineConfig = option(OfflineConfig(), "`learn --from`: offline DQN / CQL from archives")
     onpolicy: OnPolicyConfig = option(OnPolicyConfig(), "REINFORCE and PPO: staleness and unrolls")
     search: SearchConfig = option(SearchConfig(), "hill-climbing and ES hyperparameters")
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")

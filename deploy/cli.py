@@ -31,6 +31,7 @@ ROLES = {
               "recorded pace or faster, under their run name or a new one",
     "recover": "rewrite every complete message of an unfinished archive (a killed recorder's) into a finished one",
     "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
+    "learn": "offline DQN or CQL from archived rollouts (--from ARCHIVE...), no actor running; then the evaluation",
 }
 
 
@@ -99,6 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
                                 "(its predecessor crashed) adds the next piece and never overwrites one")
             p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"],
                            help="MCAP chunk compression (default: zstd)")
+        elif name == "learn":
+            p.add_argument("--from", dest="sources", nargs="+", required=True, metavar="ARCHIVE",
+                           help="run folders, archive indexes or .mcap files whose rollouts are the data; the first "
+                                "one's run config is the base config (--config and flags override it)")
+            p.add_argument("--quiet", action="store_true", help="no progress bars or table")
         elif name == "eval":
             p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner; its header holds "
                                               "the run's config, which --config and flags override")
@@ -122,6 +128,12 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         if not config.is_file():
             raise FileNotFoundError(f"--resume {args.resume}: no config.json there; is it a lanebus run folder?")
         data = json.loads(config.read_text())
+    elif not args.config and getattr(args, "sources", None):
+        from deploy.learn_offline import archived_config
+
+        data = archived_config(args.sources[0])
+        data["algo"] = "dqn"
+        data["run"] = f"{data.get('run', 'local')}-offline"
     elif not args.config and getattr(args, "checkpoint", None):
         from common.weights import load_checkpoint
 
@@ -199,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             from deploy.recorder import run_recorder
 
             run_recorder(cfg, args.archive, compression=args.compression)
+        elif args.role == "learn":
+            from deploy.learn_offline import run_learn
+
+            run_learn(cfg, args.sources, quiet=args.quiet)
         elif args.role == "eval":
             from actors.evaluate import evaluate_run, format_eval
 

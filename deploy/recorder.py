@@ -175,6 +175,18 @@ class Recorder(Role):
     # -- messages ------------------------------------------------------------------------------
     def declare(self) -> None:
         self.bus.subscribe_raw(keys.everything(self.cfg.run), self._on_sample)
+        if self.cfg.record.weights_every > 1:
+            self.bus.watch_alive(keys.all_alive(self.cfg.run), self._on_alive)
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        """A learner that leaves (crashed) has its last broadcast archived now: a restarted learner reads the
+        archive's newest version to publish above it."""
+        if not alive and keys.alive_role(key)[0] == "learner":
+            with self._lock:
+                if self._held is not None and not self._closed:
+                    key, data, t = self._held
+                    self._held = None
+                    self._write(key, data, t)
 
     def _track_seq(self, key: str, seq: int) -> None:
         expected = self.next_seq.get(key, 0)

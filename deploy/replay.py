@@ -169,7 +169,8 @@ def replay(paths: list[str], cfg: ReplayConfig, progress: bool = True) -> Replay
     refused = keys.control(live_run) if live_run else None  # a run's router lets only its launcher send control
     result = ReplayResult(len(paths), cfg.bus.connect, cfg.run, cfg.speed)
     try:
-        bus = Bus(cfg.bus, cfg.run or "replay", "replay", token=False, credentials=credential)
+        # no shared memory: a burst's big payloads would be lost to a slow local subscriber once replay leaves
+        bus = Bus(cfg.bus, cfg.run or "replay", "replay", token=False, credentials=credential, shared_memory=False)
     except BusError as exc:
         hint = "" if credential else (f"; no role credentials for it were found ($LANEBUS_ROLE_CREDENTIALS, "
                                       f"{credentials_dir()}), and replay publishes")

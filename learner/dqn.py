@@ -25,7 +25,7 @@ from common.networks import q_network
 from learner.replay import Batch, ReplayBuffer
 from learner.resume import numpy_rng_state, set_numpy_rng_state
 
-__all__ = ["td_target", "td_loss", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
+__all__ = ["td_target", "td_loss", "cql_penalty", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
 
 def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor,
@@ -49,6 +49,18 @@ def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: 
     raise ValueError(f"loss={kind!r} is not valid; choose one of ['huber', 'mse']")
 
 
+def cql_penalty(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """CQL(H)'s regularizer for discrete actions (Kumar et al. 2020, eq. 4): the mean over the batch of
+    logsumexp_a Q(x, a) - Q(x, a_data). Added to the TD loss (times alpha) it pushes down the Q-values of
+    actions the data never took, so the greedy policy stays where the data has support.
+
+    >>> round(float(cql_penalty(torch.tensor([[1.0, 2.0]]), torch.tensor([0]))), 4)
+    1.3133
+    """
+    chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+    return (torch.logsumexp(q, dim=1) - chosen).mean()
+
+
 class QNetworks:
     """The online and target Q-networks and their optimizer; one SGD step per :meth:`update`."""
 
@@ -62,7 +74,8 @@ class QNetworks:
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.updates = 0
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch, cql_alpha: float = 0.0) -> dict[str, float]:
+        """One SGD step on the TD loss (plus ``cql_alpha`` times :func:`cql_penalty`, offline)."""
         obs = torch.from_numpy(batch.obs)
         next_obs = torch.from_numpy(batch.next_obs)
         rewards = torch.from_numpy(batch.rewards)
@@ -75,6 +88,11 @@ class QNetworks:
             target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
         q = self.q(obs)
         loss = td_loss(q, actions, target, self.cfg.loss)
+        stats = {}
+        if cql_alpha > 0:
+            penalty = cql_penalty(q, actions)
+            loss = loss + cql_alpha * penalty
+            stats["losses/cql_penalty"] = float(penalty.item())
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:
@@ -88,7 +106,7 @@ class QNetworks:
         if self.updates % self.cfg.target_update_interval == 0:
             self.refresh_target()
         return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()),
-                "losses/grad_norm": float(grad_norm)}
+                "losses/grad_norm": float(grad_norm), **stats}
 
     @torch.no_grad()
     def refresh_target(self) -> None:

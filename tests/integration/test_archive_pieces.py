@@ -3,6 +3,7 @@ pieces that together hold every message; a recorder killed with SIGKILL and star
 leaves the old one as it was; --record.weights-every keeps the expected broadcasts and counts the rest."""
 
 import hashlib
+import itertools
 import json
 import os
 import signal
@@ -98,7 +99,7 @@ def test_a_split_by_size_gives_finished_pieces_in_order_that_hold_every_message(
     assert [p.closed_because for p in pieces] == ["split_mb"] * (len(pieces) - 1) + ["stop"]
     for p in pieces[:-1]:  # a piece ends at the first message after it reached 0.1 MB, within a chunk of it
         assert 100_000 <= p.bytes < 100_000 + 40_000, p
-    for earlier, later in zip(pieces, pieces[1:]):
+    for earlier, later in itertools.pairwise(pieces):
         assert earlier.start_ns <= earlier.end_ns <= later.start_ns
     total = 0
     for p in pieces:  # every piece is a finished MCAP file of its own, self-describing
@@ -251,6 +252,26 @@ def test_split_and_weights_every_together_keep_each_pieces_first_and_last_broadc
     assert sum(int(read_metadata(p.path)["skipped"].get(keys.weights(RUN), 0)) for p in pieces) == skipped
     assert sum(e["weights_skipped"] for e in load_index(tmp_path / "archive-index.json")["pieces"]) == skipped
     # each piece begins with the first broadcast it got and ends with the last: no version falls between pieces
-    for vs, nxt in zip(kept_per_piece, kept_per_piece[1:]):
+    for vs, nxt in itertools.pairwise(kept_per_piece):
         if vs and nxt:
             assert nxt[0] == vs[-1] + 1
+
+
+def test_a_learner_that_leaves_has_its_held_back_last_broadcast_archived_at_once(tmp_path, router):
+    cfg = _cfg(router, weights_every=3)
+    base = tmp_path / "archive.mcap"
+    rec = _InThread(cfg, base)
+    with Bus(router, RUN, "learner", 0) as learner:  # its liveliness token goes when it closes
+        weights = learner.publisher(keys.weights(RUN))
+        for v in range(5):
+            weights.put(wire.encode(wire.Weights(version=v, algo="dqn")))
+        time.sleep(0.3)
+    deadline = time.monotonic() + 10  # the recorder runs on: its writer flushes within about a second
+    versions: list[int] = []
+    while time.monotonic() < deadline and 4 not in versions:
+        time.sleep(0.2)
+        versions = [wire.decode("Weights", m.data).version for m in read_messages(base) if m.topic == keys.weights(RUN)]
+    assert versions == [0, 3, 4]  # a restarted learner reads the newest version from the archive
+    with Bus(router, RUN, "tester", 0, token=False) as bus:
+        _stop(bus)
+    assert rec.join()["skipped"] == {keys.weights(RUN): 2}

@@ -27,15 +27,16 @@ T0 = 1_765_000_000 * 10**9  # log time of the first archived message
 
 
 def _messages(run: str, n: int = 40, span_s: float = 2.0) -> list[tuple[str, bytes, int, bool]]:
-    """(channel, payload, log time, raw) of a small run: rollouts of two actors, weights, metrics, one
-    rejected payload, and a STOP last, spread evenly over ``span_s``."""
+    """(channel, payload, log time, raw) of a small run: rollouts of two actors, weights (8 KB: Zenoh would
+    carry them through shared memory), metrics, one rejected payload, and a STOP last, spread evenly over
+    ``span_s``."""
     out, seq = [], [0, 0]
     step = int(span_s * 1e9) // (n - 1)
     for i in range(n - 1):
         t = T0 + i * step
         if i % 5 == 0:
             out.append((keys.weights(run), wire.encode(wire.Weights(version=i // 5 + 1, algo="dqn", tensors=[
-                wire.Tensor(name="w", array=wire.from_numpy(np.full(4, i, np.float32)))])), t, False))
+                wire.Tensor(name="w", array=wire.from_numpy(np.full(2048, i, np.float32)))])), t, False))
         elif i % 5 == 4:
             out.append((keys.metrics(run, "actor", i % 2), wire.encode(wire.Metrics(role="actor", id=i % 2,
                                                                                      values={"i": float(i)})), t, False))
@@ -81,11 +82,15 @@ def _paced(stdout: str) -> float:
 class _Listener:
     """Everything published under ``lanebus/**``, with its arrival time."""
 
-    def __init__(self, bus_cfg: BusConfig, **kw):
+    def __init__(self, bus_cfg: BusConfig, delay_s: float = 0.0, **kw):
         self.got: list[tuple[str, bytes, float]] = []
         self.bus = Bus(bus_cfg, "test", "listener", token=False, **kw)
-        self.bus.subscribe_raw("lanebus/**", lambda s: self.got.append((str(s.key_expr), s.payload.to_bytes(),
-                                                                         time.monotonic())))
+
+        def on_sample(sample) -> None:
+            self.got.append((str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+            time.sleep(delay_s)  # a slow consumer (a recorder compressing, a learner updating)
+
+        self.bus.subscribe_raw("lanebus/**", on_sample)
 
     def wait(self, n: int, timeout: float = 10.0) -> list[tuple[str, bytes]]:
         deadline = time.monotonic() + timeout
@@ -147,6 +152,38 @@ def test_speed_10_is_clearly_faster_and_an_unfinished_archive_replays_too(tmp_pa
         assert listener.spread <= 0.5 * span  # ~0.2 s where speed 1 takes ~2 s
     finally:
         listener.bus.close()
+
+
+def test_as_fast_as_possible_loses_nothing_to_a_slow_subscriber(tmp_path, router):
+    # 1500 messages, 300 of them 8 KB weights, to a subscriber that takes 1 ms each: replay is done long before
+    # it; with Zenoh's shared-memory transport (on by default for payloads over 3 KB on one host) it lost most
+    # of the weights (56 of 300 came through), so replay sends without it
+    sent = _write(tmp_path / "a.mcap", n=1500)
+    expected = [(topic, data) for topic, data, _, raw in sent if not raw]
+    listener = _Listener(router, delay_s=0.001)
+    try:
+        res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--fast", "--bus.connect", router.connect)
+        assert res.returncode == 0, res.stderr
+        assert listener.wait(len(expected), timeout=30) == expected
+    finally:
+        listener.bus.close()
+
+
+def test_several_archives_are_merged_by_log_time(tmp_path, router):
+    sent = [m for m in _messages("orig") if not m[3]]
+    for name, part in (("a.mcap", sent[0::2]), ("b.mcap", sent[1::2])):  # alternate messages in two files
+        with ArchiveWriter(tmp_path / name) as w:
+            for topic, data, t, raw in part:
+                w.add(topic, data, t, raw=raw)
+    listener = _Listener(router)
+    try:
+        res = _replay(tmp_path, str(tmp_path / "b.mcap"), str(tmp_path / "a.mcap"), "--fast",
+                      "--bus.connect", router.connect)
+        assert res.returncode == 0, res.stderr
+        assert listener.wait(len(sent)) == [(topic, data) for topic, data, _, _ in sent]
+    finally:
+        listener.bus.close()
+    assert f"replayed {len(sent)} messages from 2 archives" in res.stdout
 
 
 def test_a_new_run_name_and_a_topics_filter_reach_the_real_recorder_as_a_live_stream(tmp_path, router):

@@ -1,0 +1,43 @@
+"""``lanebus learn --from ARCHIVE...``: offline DQN / CQL from archived rollouts, then the usual evaluation.
+
+    summary = run_learn(cfg, ["runs/dqn-20261214-120000"])
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from actors.evaluate import evaluate_run, format_eval
+from common.archive import read_metadata
+from common.archive_index import archive_pieces
+from common.config import RunConfig
+from common.run_folder import RunFolder
+from learner.offline import learn_offline
+
+__all__ = ["archived_config", "run_learn"]
+
+
+def archived_config(source: str | Path) -> dict:
+    """The run config the recorder stored in the first piece of ``source`` ({} if it holds none)."""
+    pieces = [p for p in archive_pieces(source) if p.state != "missing"]
+    if not pieces:
+        raise FileNotFoundError(f"--from {source}: no archive there (a run folder, an archive index or an .mcap file)")
+    text = read_metadata(pieces[0].path).get("config", {}).get("json")
+    return json.loads(text) if text else {}
+
+
+def run_learn(cfg: RunConfig, sources: list[str], quiet: bool = False) -> dict:
+    folder = RunFolder.create(cfg.out, cfg.run)
+    summary = {"run_dir": str(folder.root), "learner": learn_offline(cfg, sources, folder.root, progress=not quiet)}
+    results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
+    summary.update(eval=[r.as_dict() for r in results], checkpoint=str(folder.checkpoint),
+                   archive=str(folder.archive))
+    folder.summary.write_text(json.dumps(summary, indent=2))
+    if not quiet:
+        ln = summary["learner"]
+        print(format_eval(summary["eval"]))
+        print(f"offline {ln['offline/method']}: {ln['offline/updates']} updates on {ln['offline/transitions']} "
+              f"archived transitions ({ln['offline/episodes']} episodes, behaviour return "
+              f"{ln['offline/data_mean_return']:.2f}) in {ln['offline/seconds']:.0f} s; checkpoint: {folder.checkpoint}")
+    return summary

@@ -1,0 +1,40 @@
+"""Offline DQN (CQL) from the archive of a finished CartPole run, with no actor running, learns a policy far
+above random and the constant ones, and writes its own run folder (checkpoint, archive of what it did)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from .cartpole_run import start_run
+
+from common.archive import read_messages
+
+
+@pytest.mark.slow
+def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
+    online = start_run(tmp_path / "online", endpoint, "src")
+    _, err = online.communicate(timeout=600)
+    assert online.returncode == 0, err[-3000:]
+    (source,) = (tmp_path / "online").glob("src-*")
+    res = subprocess.run([sys.executable, "-m", "deploy.cli", "learn", "--from", str(source), "--offline.updates",
+                          "6000", "--out", str(tmp_path / "offline"), "--quiet"],
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-4000:]
+    (run_dir,) = (tmp_path / "offline").glob("src-offline-*")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    learner = summary["learner"]
+    assert learner["offline/method"] == "cql" and learner["offline/transitions"] >= 20000
+    trained, random_ = summary["eval"][0], summary["eval"][1]
+    assert random_["policy"] == "random"
+    print("offline cql:", trained["mean_return"], "online:", json.loads((source / "summary.json").read_text())["eval"][0]["mean_return"])
+    assert trained["mean_return"] >= 150, summary["eval"]  # random 22, constants 9.5
+    logged = [m for m in read_messages(run_dir / "archive.mcap") if m.type_name == "Metrics"]
+    assert len(logged) == 6000 // 500 and (run_dir / "checkpoint.safetensors").is_file()
+
+
+def test_learn_names_a_missing_archive(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "deploy.cli", "learn", "--from", str(tmp_path / "nothing")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "nothing" in res.stderr and "Traceback" not in res.stderr, res.stderr
