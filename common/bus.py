@@ -64,13 +64,14 @@ STALL_TOLERANCE_S = 60
 
 
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
-                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = True) -> zenoh.Config:
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False) -> zenoh.Config:
     """The session's config. Without ``bus.config_file`` (which then decides everything about auth): a router
     given the run's ``credentials`` admits only their two users, with their access control; a client
     presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py).
-    ``shared_memory`` False: payloads over 3 KB go inline instead of through Zenoh's shared-memory pool, whose
-    buffers a local subscriber that has not read them yet loses when the publisher undeclares or exits
-    (``lanebus replay`` sends a burst and leaves)."""
+    ``shared_memory`` is off by default: payloads over 3 KB then go inline over the TCP link instead of
+    through Zenoh's shared-memory pool, whose buffers a local subscriber that has not read them yet loses
+    when the publisher undeclares or exits (measured: a replay burst into the real recorder kept 40-99 of
+    296 weights broadcasts with it on, all 296 with it off). Every role exits with ``os._exit``."""
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
     if not bus.config_file and bus.auth:
         if mode == "router" and isinstance(credentials, RunCredentials):
@@ -97,7 +98,7 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     return conf
 
 
-def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_memory: bool = True) -> zenoh.Session:
+def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_memory: bool = False) -> zenoh.Session:
     try:
         return zenoh.open(zenoh_config(bus, mode, listen, credentials, shared_memory))
     except zenoh.ZError as exc:
@@ -113,7 +114,7 @@ class Bus:
 
     def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
                  listen: str | None = None, token: bool = True,
-                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = True):
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
         self.session = _open(bus, mode, listen, credentials, shared_memory)

@@ -17,7 +17,7 @@ from common.algorithms import ALGORITHMS, algo_help
 from common.options import ConfigError, check_ranges, option
 
 __all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
-           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig",
+           "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig", "CollectConfig",
            "RunConfig", "auto_actor_count", "check_actor_count", "machine_actor_limit", "ConfigError"]
 
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
@@ -241,6 +241,22 @@ class OfflineConfig:
 
 
 @dataclass(frozen=True)
+class CollectConfig:
+    """`lanebus collect`: actors drive a fixed policy only to record data; no learning."""
+
+    policy: str = option("", "the fixed policy: a reference by its evaluation-table name (expert, random, "
+                             "always-stay, ...) or 'trained' with --collect.checkpoint ('' : not collecting)")
+    checkpoint: str = option("", "'trained': the checkpoint.safetensors whose greedy policy drives")
+    epsilon: float = option(0.0, "with this probability an actor takes a uniformly random action instead "
+                                 "(more varied data for offline learning)", at_least=0, at_most=1)
+
+    def __post_init__(self):
+        check_ranges(self, "collect.")
+        if (self.policy == "trained") != bool(self.checkpoint):
+            raise ConfigError("collect.policy 'trained' and collect.checkpoint go together: give both or neither")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
@@ -268,6 +284,7 @@ class RunConfig:
     reinforce: ReinforceConfig = option(ReinforceConfig(), "REINFORCE hyperparameters")
     ppo: PPOConfig = option(PPOConfig(), "PPO hyperparameters")
     offline: OfflineConfig = option(OfflineConfig(), "`learn --from`: offline DQN / CQL from archives")
+    collect: CollectConfig = option(CollectConfig(), "`collect`: a fixed policy only records data")
     onpolicy: OnPolicyConfig = option(OnPolicyConfig(), "REINFORCE and PPO: staleness and unrolls")
     search: SearchConfig = option(SearchConfig(), "hill-climbing and ES hyperparameters")
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")

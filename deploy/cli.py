@@ -31,6 +31,8 @@ ROLES = {
               "recorded pace or faster, under their run name or a new one",
     "recover": "rewrite every complete message of an unfinished archive (a killed recorder's) into a finished one",
     "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
+    "collect": "actors drive a fixed policy (the expert, random, a constant one or a checkpoint) only to record "
+               "data: router, recorder, a counting learner and actors, no learning",
     "learn": "offline DQN or CQL from archived rollouts (--from ARCHIVE...), no actor running; then the evaluation",
 }
 
@@ -63,9 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "so a recorder, a learner or any subscriber takes them as it took the live run's.")
             p.epilog = ("Against a run started by `lanebus train`, replay presents the run's role credentials\n"
                         "($LANEBUS_ROLE_CREDENTIALS, else the role file of the run you started on --bus.connect); that\n"
-                        "run's router lets only its launcher publish on its control key, so those are skipped. With\n"
-                        "--bus.auth false it presents none; --bus.listen is not used. At the end it prints how many\n"
-                        "messages went out per family. A truncated or corrupt file is refused before anything is sent.\n\n"
+                        "run's router lets only its launcher publish on its control key, so control messages under\n"
+                        "that run's name are skipped and counted. With --bus.auth false it presents none; --bus.listen\n"
+                        "is not used. At the end it prints how many messages went out per family, and what was\n"
+                        "skipped and why. A truncated or corrupt file is refused before anything is sent.\n\n"
                         "  lanebus replay runs/local-*/archive.mcap --run again --speed 10\n"
                         "  lanebus replay a.mcap b.mcap --fast --topics rollout,weights --start 30 --end 90")
             p.add_argument("archives", nargs="+", metavar="ARCHIVE",
@@ -100,6 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
                                 "(its predecessor crashed) adds the next piece and never overwrites one")
             p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"],
                            help="MCAP chunk compression (default: zstd)")
+        elif name == "collect":
+            p.add_argument("policy", metavar="POLICY",
+                           help="expert, random, always-left/-stay/-right (lane switching; always-0.. elsewhere), or "
+                                "a checkpoint.safetensors whose greedy policy drives")
+            p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
         elif name == "learn":
             p.add_argument("--from", dest="sources", nargs="+", required=True, metavar="ARCHIVE",
                            help="run folders, archive indexes or .mcap files whose rollouts are the data; the first "
@@ -141,7 +149,14 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     elif args.config:
         path = Path(args.config)
         data = json.loads(path.read_text()) if path.suffix == ".json" else load_toml(path)
-    return from_dict(RunConfig, merge(data, overrides_from_args(args)))
+    overrides = overrides_from_args(args)
+    if getattr(args, "role", None) == "collect":
+        trained = args.policy.endswith(".safetensors")
+        if trained and not Path(args.policy).is_file():
+            raise FileNotFoundError(f"collect: checkpoint {args.policy!r} does not exist")
+        overrides = merge(overrides, {"collect": {"policy": "trained" if trained else args.policy,
+                                                  "checkpoint": args.policy if trained else ""}})
+    return from_dict(RunConfig, merge(data, overrides))
 
 
 def _replay_config(args: argparse.Namespace):
@@ -181,10 +196,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"recovered {kept} messages from {broken} ({size / 1e6:.2f} MB) into {fixed}")
             return 0
         cfg = resolve_config(args) if args.role != "replay" else _replay_config(args)
-        if args.role == "train":
+        if args.role in ("train", "collect"):
             from common.config import check_actor_count
 
             check_actor_count(cfg)
+        if args.role == "collect":
+            from actors.evaluate import policy_by_name
+            from common.envs import make_env
+
+            if cfg.collect.policy != "trained":  # a bad name is named before anything starts
+                env = make_env(cfg.env)
+                try:
+                    policy_by_name(cfg.collect.policy, env, cfg)
+                finally:
+                    env.close()
         if args.role == "eval" and args.video and not args.video.lower().endswith(".gif"):
             raise ValueError(f"--video {args.video!r}: the file name must end in .gif")
     except (ConfigError, FileNotFoundError, ValueError) as exc:
@@ -195,6 +220,14 @@ def main(argv: list[str] | None = None) -> int:
             from deploy.launcher import train
 
             train(cfg, quiet=args.quiet, resume=args.resume)
+        elif args.role == "collect":
+            from deploy.launcher import train
+
+            train(cfg, quiet=args.quiet)
+        elif args.role == "actor" and cfg.collect.policy:  # `lanebus collect`: a fixed policy drives
+            from actors.collect import CollectActor
+
+            CollectActor(cfg, args.id).run()
         elif args.role == "actor":
             from actors.main import run_actor
 

@@ -134,8 +134,8 @@ def inspect_archive(path: str | Path, as_json: bool = False) -> str:
         rate = "-" if ch["rate_per_s"] is None else f"{ch['rate_per_s']:.2f}"
         lines.append(f"{topic:<44} {ch['schema']:<18} {ch['messages']:>9} {rate:>8} {ch['bytes'] / 1e6:>8.2f}")
     if sequences:
-        lines += ["", "sequence numbers per producer (missing: never seen between its first and last; @: the start "
-                      "of each actor process where a key had several)",
+        lines += ["", ("sequence numbers per producer (missing: never seen between its first and last; @: the start "
+                       "of each actor process where a key had several)"),
                   f"{'producer':<57} {'first':>7} {'last':>7} {'missing':>8} {'repeated':>8}"]
         for p, q in sorted(sequences.items()):
             lines.append(f"{labels[p]:<57} {q.first:>7} {q.last:>7} {q.missing:>8} {q.repeated:>8}"

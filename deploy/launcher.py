@@ -98,6 +98,8 @@ class _Watch:
         self.finished = threading.Event()
         self.cond = threading.Condition()
         self.checkpoint: Path | None = None
+        self.budget: int | None = None  # `collect`: FINISHED counts once the learner's metrics reach it
+        self.claimed = False
         self.others: dict[str, dict[str, float]] = {}  # the last metrics of every other role
         self.ignored_finished = 0
 
@@ -107,17 +109,19 @@ class _Watch:
             self.cond.notify_all()
 
     def on_metrics(self, key: str, msg) -> None:
-        """Keep each role's newest metrics. NaN means "not measured yet" (a learner publishes it before its
-        first episode or scoring) and is left out; a message whose key and role disagree, or with an
-        infinite value or one of 2**53 or more, is refused (WireError, counted by the Bus): the progress
-        bar and the summary do arithmetic on them."""
+        """Keep each role's newest metrics. A value that is not a finite number (NaN: "not measured yet", as a
+        learner publishes before its first episode or scoring) is left out; a message whose key and role
+        disagree, or with a value of 2**53 or more, is refused (WireError, counted by the Bus): the
+        progress bar and the summary do arithmetic on them."""
         if key != keys.metrics(key.split("/")[1], msg.role, msg.id):
             raise wire.WireError("role_mismatch", f"metrics of {msg.role}/{msg.id} published on {key}")
-        values = {k: v for k, v in msg.values.items() if not math.isnan(v)}
+        values = {k: v for k, v in msg.values.items() if math.isfinite(v)}
         if not all(abs(v) < 2**53 for v in values.values()):
-            raise wire.WireError("not_finite", f"metrics of {msg.role}/{msg.id} hold an infinite or huge value")
+            raise wire.WireError("too_large", f"metrics of {msg.role}/{msg.id} hold a value of 2**53 or more")
         if msg.role == "learner":
             self.learner = values
+            if self.claimed and values.get("learner/env_steps", 0) >= self.budget:
+                self.finished.set()
         else:
             self.others[f"{msg.role}/{msg.id}"] = values
 
@@ -125,7 +129,12 @@ class _Watch:
         """FINISHED counts only once the learner's checkpoint is there (it is written first): a FINISHED
         published by anyone else is ignored and counted."""
         if msg.command == wire.Control.FINISHED:
-            if self.checkpoint is not None and self.checkpoint.exists():
+            if self.budget is not None:  # collecting: no checkpoint; the learner's count must be at the budget
+                self.claimed = True  # its metrics may come a moment later: on_metrics looks again
+                done = self.learner.get("learner/env_steps", 0) >= self.budget
+            else:
+                done = self.checkpoint is not None and self.checkpoint.exists()
+            if done:
                 self.finished.set()
             else:
                 self.ignored_finished += 1
@@ -263,6 +272,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
             run_dir = folder.root
             folder.config.write_text(dumps_json(cfg))
             watch.checkpoint = folder.checkpoint
+            collecting = bool(cfg.collect.policy)
+            watch.budget = cfg.steps if collecting else None
             bus.watch_alive(keys.all_alive(cfg.run), watch.on_alive)
             bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
             bus.subscribe(keys.status(cfg.run), "Control", watch.on_control)
@@ -278,7 +289,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                 actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
                 _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
                 t0 = time.monotonic()
-                search = algorithm(cfg.algo).search  # a search learner has no resume state yet
+                search = algorithm(cfg.algo).search and not collecting  # a search learner has no resume state yet
                 supervisor = _Supervisor(
                     {"actor": cfg.actor_restarts, "learner": 0 if search else cfg.learner_restarts, "recorder": 3},
                     start, out, t0,
@@ -306,12 +317,14 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                 for a in actors:                                                  # still counts what they sent
                     if not a.wait(30.0):
                         a.end()
-                control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete",
-                                                     wall_time=time.time())))
-                if not learner.wait(60.0) or learner.failed():
-                    raise RunFailed(f"learner did not stop cleanly\n{learner.tail()}")
-                if not recorder.wait(60.0) or recorder.failed():
-                    raise RunFailed(f"recorder did not stop cleanly\n{recorder.tail()}")
+                stop = wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete", wall_time=time.time()))
+                for r in (learner, recorder):  # STOP again every 5 s: a role restarted just now may not have heard it
+                    for _ in range(12):
+                        control.put(stop)
+                        if r.wait(5.0):
+                            break
+                    if r.proc.poll() is None or r.failed():
+                        raise RunFailed(f"{r.name} did not stop cleanly\n{r.tail()}")
             except BaseException:
                 try:
                     control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
@@ -325,9 +338,13 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                 r.end()
         learner_summary = json.loads(folder.learner_summary.read_text())
         recorder_summary = json.loads(folder.recorder_summary.read_text())
-        results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
+        results = [] if collecting else evaluate_run(cfg, folder.checkpoint, progress=not quiet)
         summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
-                   "eval": [r.as_dict() for r in results], "checkpoint": str(folder.checkpoint),
+                   "eval": [r.as_dict() for r in results], "checkpoint": None if collecting else str(folder.checkpoint),
+                   "collected": {"policy": cfg.collect.policy, "epsilon": cfg.collect.epsilon,
+                                 "env_steps": learner_summary.get("learner/env_steps", 0),
+                                 "episodes": learner_summary.get("learner/episodes", 0),
+                                 "mean_return": learner_summary.get("charts/mean_return")} if collecting else None,
                    "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
                    "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
                    "ignored_finished": watch.ignored_finished, "roles": watch.others, "restarts": supervisor.restarts}
@@ -376,8 +393,11 @@ def format_summary(summary: dict) -> str:
     check = summary.get("archive_check", {})
     held = ("it holds every rollout the learner received" if check.get("complete")
             else f"it is MISSING messages the learner received: {check.get('missing')}")
-    lines = [format_eval(summary["eval"]),
-             f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}",
+    c = summary.get("collected")
+    lines = ([f"collected {c['env_steps']:.0f} env steps ({c['episodes']:.0f} episodes) of {c['policy']!r} in "
+              f"{summary['train_seconds']:.0f} s"] if c else
+             [format_eval(summary["eval"]),
+              f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}"]) + [
              f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
              f"lanebus inspect {summary['archive']})"]
     if check.get("pieces", 1) > 1:  # split (--record.split-*) or restarted: common/archive_index.py reads it whole

@@ -46,9 +46,9 @@ class ReplayConfig:
                                "(of all the files given)", at_least=0)
     end: float = option(math.inf, "stop at this many seconds after the archive's first message (inf: at its "
                                   "last)", at_least=0)
-    rejected: bool = option(False, "also publish the raw #rejected channels (payloads the recorder could not "
-                                   "decode as their key's type), on their family's key, lanebus/<run>/<family>: "
-                                   "the archive does not keep a rejected payload's own key")
+    rejected: bool = option(False, "also publish the raw #rejected channels (payloads the recorder refused: "
+                                   "undecodable, or from an actor id the run does not accept), on their family's "
+                                   "key, lanebus/<run>/<family>: the archive does not keep a refused payload's key")
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")
 
     def __post_init__(self):
@@ -134,7 +134,8 @@ def _merged(paths: list[str]) -> Iterator[ArchivedMessage]:
 
 def _target(topic: str, cfg: ReplayConfig) -> tuple[str, str] | str:
     """(key, family) to publish a message of channel ``topic`` on, or why it stays out."""
-    if topic.endswith(keys.REJECTED_SUFFIX):
+    rejected = topic.endswith(keys.REJECTED_SUFFIX)
+    if rejected:
         if not cfg.rejected:
             return "raw #rejected (--rejected true publishes them)"
         topic = topic.removesuffix(keys.REJECTED_SUFFIX)
@@ -142,7 +143,7 @@ def _target(topic: str, cfg: ReplayConfig) -> tuple[str, str] | str:
         family = keys.family(topic)
         key = keys.with_run(topic, cfg.run) if cfg.run else topic
     except ValueError:
-        return "raw #rejected of no run (lanebus/unknown)"
+        return "raw #rejected of no run (lanebus/unknown)" if rejected else "on channels that are not lanebus keys"
     if cfg.families and family not in cfg.families:
         return "of other families (--topics)"
     return key, family

@@ -44,6 +44,10 @@ def load_entry(path: str):
 
 
 def make_trainer(cfg: RunConfig, obs_shape: tuple[int, ...], n_actions: int) -> Trainer:
+    if cfg.collect.policy:  # `lanebus collect`: a fixed policy records data, nothing is learned
+        from learner.collect import CollectTrainer
+
+        return CollectTrainer.from_run(cfg, obs_shape, n_actions)
     alg = algorithm(cfg.algo)
     if alg.search:
         raise ValueError(f"algo={cfg.algo!r} is gradient-free: it runs learner.search's SearchLearner, "

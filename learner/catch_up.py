@@ -16,7 +16,7 @@ Then the held live rollouts go through ingest, minus those the archive already g
 (counted as ``catch_up/duplicates``), and live delivery resumes. Nothing published while
 no learner was alive is lost: it is in the archive, or counted as a sequence gap.
 
-    catch_up = CatchUp(ingest, trainer, archive_pieces(run_dir))
+    catch_up = CatchUp(ingest, trainer, run_dir)
     bus.subscribe(keys.rollouts(run), "Rollout", lambda k, m: catch_up.hold(k, m) or ingest.on_message(k, m))
     newest = catch_up.read(stop)
     ...; catch_up.release()
@@ -29,23 +29,18 @@ from collections import Counter
 from pathlib import Path
 
 from common import keys, wire
-from common.archive import read_messages
+from common.archive_index import read_archive
 from common.validation import check_rollout_contents
 from common.wire import WireError, check_rollout
 
-__all__ = ["CatchUp", "archive_pieces"]
-
-
-def archive_pieces(run_dir: str | Path) -> list[Path]:
-    """The run's archive files in the order they were written (archive.mcap, then any later pieces)."""
-    return sorted(p for p in Path(run_dir).glob("archive*.mcap") if ".recovered" not in p.name)
+__all__ = ["CatchUp"]
 
 
 class CatchUp:
     flush_wait_s = 2.0  # the recorder's flush interval (1 s) and some margin
 
-    def __init__(self, ingest, trainer, paths: list[Path]):
-        self.ingest, self.trainer, self.paths = ingest, trainer, list(paths)
+    def __init__(self, ingest, trainer, archive: str | Path):
+        self.ingest, self.trainer, self.archive = ingest, trainer, archive  # a run folder or an .mcap file
         self._lock = threading.Lock()
         self._holding = True
         self._held: list[tuple[str, object]] = []
@@ -69,21 +64,20 @@ class CatchUp:
     def read(self, stop: threading.Event | None = None) -> int:
         """Go through the archive; returns the newest policy version it holds (-1: none)."""
         rollouts, newest = [], -1
-        for path in self.paths:
-            for m in read_messages(path):
-                if stop is not None and stop.is_set():
-                    return newest
-                if m.topic.endswith(keys.REJECTED_SUFFIX) or m.type_name not in ("Rollout", "Weights"):
-                    continue
-                try:
-                    msg = wire.decode(m.type_name, m.data)
-                except WireError:
-                    self.counts["archive_undecodable"] += 1
-                    continue
-                if m.type_name == "Weights":
-                    newest = max(newest, int(msg.version))
-                else:
-                    rollouts.append((m.topic, msg))
+        for m in read_archive(self.archive):  # every piece, in log-time order
+            if stop is not None and stop.is_set():
+                return newest
+            if m.topic.endswith(keys.REJECTED_SUFFIX) or m.type_name not in ("Rollout", "Weights"):
+                continue
+            try:
+                msg = wire.decode(m.type_name, m.data)
+            except WireError:
+                self.counts["archive_undecodable"] += 1
+                continue
+            if m.type_name == "Weights":
+                newest = max(newest, int(msg.version))
+            else:
+                rollouts.append((m.topic, msg))
         # rollouts can carry versions published after the resume state: ingest accepts up to the newest
         self.trainer.version = max(self.trainer.version, newest)
         for topic, msg in rollouts:

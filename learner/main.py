@@ -28,7 +28,7 @@ from common.run_folder import RunFolder
 from common.validation import RolloutLimits, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
-from learner.catch_up import CatchUp, archive_pieces
+from learner.catch_up import CatchUp
 from learner.ingest import RolloutIngest
 from learner.resume import ResumeState
 from learner.selection import BestWeights
@@ -72,14 +72,15 @@ class Learner(Role):
         self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
         if self.resume:
             self._load_resume_state()
-        self.current_weights = self._weights_message()
+        self.current_weights = self._weights_message() if self.trainer.network is not None else None
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus
         self.weights_pub = bus.publisher(keys.weights(run))
         self.credit_pub = bus.publisher(keys.credit(run))
         self.status_pub = bus.publisher(keys.status(run))
-        bus.serve(keys.weights(run), lambda: self.current_weights)
+        if self.trainer.network is not None:  # collecting: no weights
+            bus.serve(keys.weights(run), lambda: self.current_weights)
         bus.subscribe(keys.rollouts(run), "Rollout", self._on_rollout)
 
     def _on_rollout(self, key: str, msg) -> None:
@@ -127,7 +128,7 @@ class Learner(Role):
         self.received_steps = Counter({int(a): n for a, n in m["received_steps"].items()})
         self.restarts = m["restarts"] + 1  # this process is one more
         self.ingest.load_state(state.meta["ingest"])
-        self.catch_up = CatchUp(self.ingest, self.trainer, archive_pieces(self.folder.root))
+        self.catch_up = CatchUp(self.ingest, self.trainer, self.folder.root)
         log.info("resumed at %d env steps, %d updates, version %d", self.env_steps, self.trainer.updates,
                  self.trainer.version)
 
@@ -150,6 +151,8 @@ class Learner(Role):
         return to_message(t.state_dict(), t.version, t.algo, t.updates)
 
     def publish_weights(self) -> None:
+        if self.trainer.network is None:
+            return
         self.current_weights = self._weights_message()
         self.weights_pub.put(wire.encode(self.current_weights))
         self.weights_published += 1
@@ -205,25 +208,30 @@ class Learner(Role):
         if t.version != version:
             self.publish_weights()  # weights before credit, so released actors act with them
         self.publish_credit()
-        if self.selector.maybe_score(t.updates, t.network):
+        if t.network is not None and self.selector.maybe_score(t.updates, t.network):
             log.info("new best greedy score %.2f after %d updates", self.selector.best_score, t.updates)
         if self.env_steps >= self.cfg.steps:
             self._reach_budget()
 
     def _reach_budget(self) -> None:
         """Final weights out, the checkpoint (the best-scoring weights if selection is on), FINISHED."""
-        t, sel = self.trainer, self.selector
+        t = self.trainer
         self.finished = True
         self.publish_weights()
+        if t.network is not None:
+            self._save_checkpoint()
+        self.save_resume_state()  # a resumed finished run knows it is done
+        self.status_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
+                                                      reason=f"budget of {self.cfg.steps} env steps reached")))
+
+    def _save_checkpoint(self) -> None:
+        t, sel = self.trainer, self.selector
         sel.maybe_score(t.updates, t.network, force=True)  # the last weights compete too
         best = sel.best_state is not None
         save_checkpoint(self.folder.checkpoint, sel.best_state if best else t.state_dict(),
                         {"algo": t.algo, "version": t.version, "updates": t.updates, "env_steps": self.env_steps,
                          "config": to_dict(self.cfg), "selected": "best" if best else "final",
                          "selected_updates": sel.best_updates if best else t.updates})
-        self.save_resume_state()  # a resumed finished run knows it is done
-        self.status_pub.put(wire.encode(wire.Control(command=wire.Control.FINISHED, wall_time=time.time(),
-                                                      reason=f"budget of {self.cfg.steps} env steps reached")))
 
     def loop(self) -> None:
         if self.catch_up is not None:
@@ -258,7 +266,7 @@ def run_learner(cfg: RunConfig, run_dir: str | Path, resume: bool = False) -> di
     """Run ``cfg.algo``'s learner role until STOP; writes learner_summary.json and returns it.
 
     ``resume``: start from the run folder's resume state and catch up from its archive."""
-    if algorithm(cfg.algo).search:
+    if algorithm(cfg.algo).search and not cfg.collect.policy:
         from learner.search import SearchLearner
 
         if resume:

@@ -62,5 +62,6 @@ class BestWeights:
     def metrics(self) -> dict[str, float]:
         if self.cfg.select_every <= 0:
             return {}
-        return {"select/last_score": self.last_score, "select/best_score": self.best_score,
+        best = self.best_score if self.best_state is not None else float("nan")  # NaN: not scored yet
+        return {"select/last_score": self.last_score, "select/best_score": best,
                 "select/best_updates": float(self.best_updates), "select/scores": float(self.scores)}

@@ -49,7 +49,7 @@ def test_catch_up_refills_what_was_taken_and_ingests_the_rest_once(tmp_path):
     trainer = _Trainer()
     ingest = _ingest(trainer)
     ingest.load_state(saved)
-    catch_up = CatchUp(ingest, trainer, [path])
+    catch_up = CatchUp(ingest, trainer, path)
     assert catch_up.hold(keys.rollout(RUN, 0), _rollout(0, 14, version=5))  # live, also archived
     assert catch_up.hold(keys.rollout(RUN, 0), _rollout(0, 15, version=5))  # live only
     newest = catch_up.read()
