@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "  lanebus replay runs/local-*/archive.mcap --run again --speed 10\n"
                         "  lanebus replay a.mcap b.mcap --fast --topics rollout,weights --start 30 --end 90")
             p.add_argument("archives", nargs="+", metavar="ARCHIVE",
-                           help="MCAP files written by the recorder (unfinished ones too), merged by log time")
+                           help="MCAP files written by the recorder (unfinished ones too), or run folders / "
+                                "archive indexes (every piece of that archive), merged by log time")
             p.add_argument("--fast", action="store_true", help="as fast as the bus takes them: --speed 0")
             p.add_argument("--quiet", action="store_true", help="no progress bar")
             add_arguments(p, ReplayConfig)

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from common import keys
 from common.archive import ArchivedMessage, ArchiveError, channel_counts, check_archive, read_messages
+from common.archive_index import archive_pieces
 from common.bus import Bus, BusError
 from common.config import BusConfig
 from common.credentials import Credential, RunCredentials, credentials_dir
@@ -78,6 +79,10 @@ def replay_config(args) -> ReplayConfig:
         if "speed" in given and cfg.speed != 0:
             raise ConfigError(f"--fast and --speed {cfg.speed:g} disagree: --fast is --speed 0")
         cfg = replace(cfg, speed=0.0)
+    for source in args.archives:
+        if not Path(source).exists():
+            raise FileNotFoundError(f"archive {str(source)!r} does not exist")
+    args.archives = archive_files(args.archives)  # run folders and indexes: their pieces
     for path in args.archives:
         if not Path(path).is_file():
             raise FileNotFoundError(f"archive {str(path)!r} does not exist")
@@ -125,6 +130,19 @@ def _credential(bus: BusConfig) -> tuple[Credential | None, str]:
                        f"(set $LANEBUS_ROLE_CREDENTIALS to the run's *.role.json, which `lanebus train` writes in "
                        f"{credentials_dir()} for the user who started it)")
     return None, ""
+
+
+def archive_files(sources: list[str]) -> list[str]:
+    """The .mcap files ``sources`` name: a file as it is; a run folder or an archive index, every piece of
+    its archive in order (common/archive_index.py). Each file once."""
+    files: list[str] = []
+    for source in sources:
+        if Path(source).is_dir() or str(source).endswith(".json"):
+            found = [str(p.path) for p in archive_pieces(source) if p.state != "missing"]
+        else:
+            found = [str(source)]
+        files += [f for f in found if f not in files]
+    return files
 
 
 def _merged(paths: list[str]) -> Iterator[ArchivedMessage]:
