@@ -89,6 +89,14 @@ class CreditGate:
         with self._cond:
             self._sent += steps
 
+    def first(self, stop: threading.Event, timeout: float):
+        """The learner's credit, waiting up to ``timeout`` s for the first one (None if none came)."""
+        with self._cond:
+            deadline = time.monotonic() + timeout
+            while self._credit is None and not stop.is_set() and time.monotonic() < deadline:
+                self._cond.wait(0.05)
+            return self._credit
+
     def in_flight(self) -> int:
         c = self._credit
         return max(self._sent - int(c.received.get(self.actor_id, 0)), 0) if c is not None else 0
@@ -165,6 +173,11 @@ class RolloutActor(ActorRole):
         if self.weights.latest() is None:  # a late joiner asks the learner's queryable
             fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout,
                           check=lambda m: self.weights.offer(m, from_query=True))  # kept by the check
+        credit = self.gate.first(self.stop, timeout=2.0)  # the learner repeats it every 0.5 s
+        if credit is not None and hasattr(self.policy, "steps"):
+            # a restarted actor, or one of a resumed run, goes on with the run's exploration schedule
+            # (its share of the steps taken so far), not from epsilon_start again
+            self.policy.steps = max(self.policy.steps, int(credit.inserted) // auto_actor_count(self.cfg.actors))
         self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
                            unroll=unroll(self.cfg), on_episode=self._on_episode)
         while not self.stop.is_set():

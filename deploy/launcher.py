@@ -318,11 +318,12 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                     if not a.wait(30.0):
                         a.end()
                 stop = wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete", wall_time=time.time()))
+                control.put(stop)
                 for r in (learner, recorder):  # STOP again every 5 s: a role restarted just now may not have heard it
                     for _ in range(12):
-                        control.put(stop)
                         if r.wait(5.0):
                             break
+                        control.put(stop)
                     if r.proc.poll() is None or r.failed():
                         raise RunFailed(f"{r.name} did not stop cleanly\n{r.tail()}")
             except BaseException:
