@@ -4,7 +4,7 @@ Runs `lanebus train` for each experiment one after another (each uses every
 core), or with ``--collect`` only reads run folders already there, then prints
 a markdown table (greedy policy and references on the same 30 fixed seeds, mean
 ± standard error, crash rate, mean speed, lane changes) and draws the learning
-curves into a PNG.
+curves into a PNG (deploy/plot.py, as `lanebus plot` does).
 
     python bench/lane_switch_figures.py                         # the default budget, all five algorithms
     python bench/lane_switch_figures.py --budget long           # the documented longer budgets
@@ -21,10 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learning_curves import plot_runs  # noqa: E402
+from actors.evaluate import EvalResult, compare
+from deploy.plot import plot_archives
 
-from actors.evaluate import EvalResult, compare  # noqa: E402
+CURVES_TITLE = "lane switching: mean return of the last 20 episodes"
 
 # name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps). The long DQN
 # runs keep their last weights (--eval.select-every 0), as they did when the README's table was measured.
@@ -116,7 +116,8 @@ def main() -> int:
     if run_dirs:
         print("\nreferences on the same seeds:\n" + references(json.loads((run_dirs[-1] / "summary.json").read_text())))
     if args.png and run_dirs:
-        plot_runs(run_dirs, args.png)
+        # what `lanebus plot RUN... --metric charts/mean_return --x steps --title ... -o PNG` draws
+        plot_archives(run_dirs, args.png, metrics=["charts/mean_return"], x="steps", title=CURVES_TITLE)
         print(f"curves: {args.png}")
     return 0
 

@@ -130,6 +130,18 @@ class RunCredentials:
         return None
 
     @staticmethod
+    def find_monitor(endpoint: str) -> tuple[Credential, str] | None:
+        """The read-only monitor user for the router on ``endpoint`` and its run, if this user started that run
+        (``lanebus monitor`` presents it and nothing else, even in a role's environment); None if not."""
+        try:
+            data = json.loads(RunCredentials._paths(endpoint)[0].read_text())
+            if data.get("endpoint") != endpoint:
+                return None
+            return Credential(str(data["user"]), str(data["password"])), str(data.get("run", ""))
+        except (OSError, ValueError, KeyError, AttributeError):
+            return None
+
+    @staticmethod
     def find_role(endpoint: str) -> tuple[Credential, str] | None:
         """The role user for the router on ``endpoint`` and the run it belongs to, for a tool that publishes
         (``lanebus replay``): ``$LANEBUS_ROLE_CREDENTIALS`` if that file is this endpoint's, else the role file

@@ -16,7 +16,8 @@ import re
 __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
-    "validate_run_name", "FAMILIES", "family", "with_run",
+    "validate_run_name", "FAMILIES", "family", "with_run", "every_run", "every_run_alive", "run_of",
+    "metrics_source",
 ]
 
 ROOT = "lanebus"
@@ -53,6 +54,24 @@ def everything(run: str) -> str:
     return f"{run_prefix(run)}/**"
 
 
+def every_run() -> str:
+    """Every message of every run on the bus (``lanebus monitor`` follows whichever run is there)."""
+    return f"{ROOT}/*/**"
+
+
+def every_run_alive() -> str:
+    """The liveliness tokens of every run."""
+    return f"{ROOT}/*/alive/**"
+
+
+def run_of(key: str) -> str:
+    """The run segment of a lanebus data or liveliness key; ValueError if it has none or it is not a run name."""
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ValueError(f"not a lanebus key: {key!r}")
+    return validate_run_name(parts[1])
+
+
 def rollout(run: str, actor_id: int) -> str:
     return f"{run_prefix(run)}/rollout/{int(actor_id)}"
 
@@ -68,6 +87,14 @@ def weights(run: str) -> str:
 
 def metrics(run: str, role: str, ident: int) -> str:
     return f"{run_prefix(run)}/metrics/{role}/{int(ident)}"
+
+
+def metrics_source(key: str) -> tuple[str, int]:
+    """(role, id) of a key made by :func:`metrics`; ValueError for any other key."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[0] != ROOT or parts[2] != "metrics" or not parts[4].isdigit() or not parts[3]:
+        raise ValueError(f"not a lanebus metrics key: {key!r}")
+    return parts[3], int(parts[4])
 
 
 def all_metrics(run: str) -> str:

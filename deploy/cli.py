@@ -29,11 +29,17 @@ ROLES = {
                "config, time span, schemas, metadata and whether it was finished",
     "replay": "publish archived messages back onto the bus (their original bytes, in log-time order) at the "
               "recorded pace or faster, under their run name or a new one",
+    "monitor": "a live terminal dashboard of a run (roles alive, actors, learner, recorder, rejected messages, "
+               "return against env steps), built only from its bus messages; it publishes nothing",
     "recover": "rewrite every complete message of an unfinished archive (a killed recorder's) into a finished one",
     "eval": "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
     "collect": "actors drive a fixed policy (the expert, random, a constant one or a checkpoint) only to record "
                "data: router, recorder, a counting learner and actors, no learning",
     "learn": "offline DQN or CQL from archived rollouts (--from ARCHIVE...), no actor running; then the evaluation",
+    "plot": "learning curves of one or more archived runs into a PNG: return and crash rate against env steps and "
+            "wall time, loss, env steps/s, policy lag, or any metric by name (--metric)",
+    "foxglove": "a Foxglove WebSocket server with a live run's channels and their protobuf schemas (subscribes "
+                "only, with the run's read-only monitor user)",
 }
 
 
@@ -77,6 +83,50 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--fast", action="store_true", help="as fast as the bus takes them: --speed 0")
             p.add_argument("--quiet", action="store_true", help="no progress bar")
             add_arguments(p, ReplayConfig)
+            continue
+        if name == "plot":
+            from deploy.plot import X_AXES
+
+            p.formatter_class = argparse.RawDescriptionHelpFormatter
+            p.epilog = ("Every run's curves go on the same axes, one colour per run, named by the run of its config\n"
+                        "metadata. Env steps are the learner's learner/env_steps (all actors); wall time counts from\n"
+                        "the run's first metrics message. Return panels get the expert's and the best constant\n"
+                        "policy's evaluation returns as lines when the run folder has a summary.json.\n\n"
+                        "  lanebus plot runs/dqn-* runs/ppo-* -o curves.png\n"
+                        "  lanebus plot runs/dqn-* --metric losses/q_values --metric actor/epsilon -o q.png\n"
+                        "  lanebus plot runs/figures/dqn-20k-* --metric charts/mean_return --x steps -o return.png")
+            p.add_argument("archives", nargs="+", metavar="ARCHIVE",
+                           help="run folders, archive indexes or .mcap files (every piece of an archive is read)")
+            p.add_argument("-o", "--out", required=True, metavar="FILE",
+                           help="image to write (PNG; another suffix matplotlib knows, e.g. .svg or .pdf, picks "
+                                "that format)")
+            p.add_argument("--metric", action="append", default=[], metavar="NAME",
+                           help="plot this metric, by its name in the Metrics messages (e.g. charts/episodic_return, "
+                                "losses/q_values), instead of the default panels; repeat for more, one row each. "
+                                "The learner's if it publishes NAME, else every other process's of the run merged "
+                                "in time order. An unknown name is an error listing the names there are")
+            p.add_argument("--x", default="both", choices=X_AXES,
+                           help="x axis of the panels: env steps, wall time, or both side by side (default: both)")
+            p.add_argument("--title", default=None, help="a title above the figure")
+            p.add_argument("--no-references", action="store_true",
+                           help="no evaluation reference lines (expert, best constant policy) on return panels")
+            p.add_argument("--quiet", action="store_true", help="no progress bar")
+            continue
+        if name == "foxglove":
+            from deploy.foxglove_bridge import FoxgloveConfig
+
+            p.formatter_class = argparse.RawDescriptionHelpFormatter
+            p.epilog = ("In Foxglove: Open connection > Foxglove WebSocket > ws://127.0.0.1:8765. Channels are the run's\n"
+                        "keys, as in its archive; a Plot panel series for the learner's mean return is\n"
+                        "  lanebus/<run>/metrics/learner/0.values[:]{key==\"charts/mean_return\"}.value\n"
+                        "(quote the topic, \"lanebus/<run>/metrics/learner/0\".values..., if the run name has a '.').\n"
+                        "Needs the foxglove-sdk package: pip install -e '.[foxglove]'.")
+            add_arguments(p, FoxgloveConfig)
+            continue
+        if name == "monitor":
+            from deploy.monitor_view import add_monitor_arguments
+
+            add_monitor_arguments(p)
             continue
         if name == "recover":
             p.add_argument("broken", help="the unfinished .mcap file")
@@ -181,10 +231,35 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
+        if args.role == "monitor":  # parses its own options (exit code 2 for a bad one) and handles Ctrl-C
+            from deploy.monitor_view import monitor_main
+
+            return monitor_main(args)
         if args.role == "inspect":
             from deploy.inspect_archive import inspect_archive
 
             print(inspect_archive(args.archive, as_json=args.json))
+            return 0
+        if args.role == "plot":
+            from deploy.plot import describe, plot_archives
+
+            for source in args.archives:
+                if not Path(source).exists():
+                    raise FileNotFoundError(f"archive {str(source)!r} does not exist")
+            fig = plot_archives(args.archives, args.out, metrics=args.metric, x=args.x, title=args.title,
+                                references=not args.no_references, progress=not args.quiet)
+            print(describe(fig, args.out))
+            return 0
+        if args.role == "foxglove":
+            from deploy.foxglove_bridge import foxglove_config, run_bridge
+
+            cfg = foxglove_config(args)
+            _sigterm_as_interrupt()
+            try:
+                run_bridge(cfg)
+            except (RuntimeError, OSError) as exc:
+                print(f"lanebus foxglove: error: {exc}", file=sys.stderr)
+                return 1
             return 0
         if args.role == "recover":
             from common.archive import recover

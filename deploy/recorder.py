@@ -251,9 +251,14 @@ class Recorder(Role):
 
     def metrics(self) -> dict[str, float]:
         with self._lock:
+            entries = self.pieces.data["pieces"]
+            size = sum(int(e.get("bytes") or 0) for e in entries if e.get("state") != "open")
+            if self.archive is not None and any(e.get("state") == "open" for e in entries):
+                size += self.archive.bytes_written  # the open piece, up to its last finished chunk
             return {"recorder/messages": float(sum(self.counts.values())), "recorder/channels": float(len(self.counts)),
                     "recorder/rejected": float(sum(self.rejected.values())),
-                    "recorder/pieces": float(len(self.pieces.data["pieces"])),
+                    "recorder/pieces": float(len(entries)), "recorder/bytes": float(size),
+                    "recorder/seq_gaps": float(sum(self.seq_gaps.values())),
                     "recorder/weights_skipped": float(sum(self.skipped.values()))}
 
     def loop(self) -> None:

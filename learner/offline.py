@@ -25,8 +25,8 @@ import numpy as np
 from tqdm import tqdm
 
 from common import keys, wire
-from common.archive import ArchiveError, ArchiveWriter
-from common.archive_index import read_archive
+from common.archive import ArchiveError, ArchiveWriter, channel_counts
+from common.archive_index import archive_pieces, read_archive
 from common.config import RunConfig
 from common.envs import env_spec, make_env
 from common.options import dumps_json, to_dict
@@ -58,15 +58,40 @@ class OfflineData:
         return buffer
 
 
+def _rollouts_in(sources: list[str | Path]) -> int | None:
+    """How many Rollout messages the sources hold, from their finished pieces' summaries (None if one has
+    none: an unfinished piece is only known by reading it)."""
+    total = 0
+    for source in sources:
+        for piece in archive_pieces(source):
+            if piece.state == "missing":
+                continue
+            counts = channel_counts(piece.path)
+            if counts is None:
+                return None
+            total += sum(n for topic, n in counts.items() if _rollout_channel(topic))
+    return total
+
+
+def _rollout_channel(topic: str) -> bool:
+    try:
+        return not topic.endswith(keys.REJECTED_SUFFIX) and keys.family(topic) == "rollout"
+    except ValueError:  # a channel that is no lanebus key
+        return False
+
+
 def load_rollouts(sources: list[str | Path], obs_shape: tuple[int, ...], n_actions: int,
-                  episode_steps: int) -> OfflineData:
-    """Every valid Rollout of ``sources``, once each."""
+                  episode_steps: int, progress: bool = False) -> OfflineData:
+    """Every valid Rollout of ``sources``, once each (``progress``: a bar over the rollouts read)."""
     limits = RolloutLimits(tuple(obs_shape), n_actions, 65536, episode_steps, episode_steps)
     data, seen = OfflineData(), set()
-    for source in sources:
-        for m in read_archive(source):
+    bar = tqdm(total=_rollouts_in(sources) if progress else None, unit="rollout", desc="load rollouts",
+               disable=not progress, dynamic_ncols=True)
+    with bar:
+        for m in (m for source in sources for m in read_archive(source)):
             if m.type_name != "Rollout" or m.topic.endswith(keys.REJECTED_SUFFIX):
                 continue
+            bar.update()
             try:
                 msg = wire.decode("Rollout", m.data)
                 arrays = wire.check_rollout(msg, limits.obs_shape)
@@ -96,7 +121,7 @@ def learn_offline(cfg: RunConfig, sources: list[str | Path], run_dir: str | Path
     obs_shape, n_actions = env_spec(env)
     episode_steps = max_episode_steps(env)
     env.close()
-    data = load_rollouts(sources, obs_shape, n_actions, episode_steps)
+    data = load_rollouts(sources, obs_shape, n_actions, episode_steps, progress=progress)
     if data.steps == 0:
         raise ArchiveError(f"no usable rollouts in {[str(s) for s in sources]} for this env ({cfg.env.id}, "
                          f"observations {obs_shape}); left out: {data.left_out or 'none'}")
