@@ -25,8 +25,8 @@ import logging
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 from common import keys, wire
 from common.bus import Bus
@@ -34,8 +34,8 @@ from common.config import BusConfig
 from common.credentials import Credential, RunCredentials
 from common.options import ConfigError, check_ranges, from_dict, option, overrides_from_args
 
-__all__ = ["FoxgloveConfig", "FoxgloveBridge", "BridgeStats", "foxglove_config", "run_bridge", "schema_of",
-           "SDK_MISSING"]
+__all__ = ["SDK_MISSING", "BridgeStats", "FoxgloveBridge", "FoxgloveConfig", "foxglove_config", "monitor_credential",
+           "run_bridge", "schema_of"]
 
 log = logging.getLogger("lanebus.foxglove")
 
@@ -111,7 +111,7 @@ class FoxgloveBridge:
         self._context = None
         self._port = port
 
-    def start(self) -> "FoxgloveBridge":
+    def start(self) -> FoxgloveBridge:
         foxglove = _sdk()
         self._context = foxglove.Context()
         try:

@@ -38,7 +38,7 @@ from common import keys, wire
 from common.archive import channel_counts, read_metadata
 from common.archive_index import archive_pieces, read_archive
 
-__all__ = ["PlotError", "RunCurves", "load_run", "plot_archives", "run_labels", "describe", "DEFAULT_PANELS", "X_AXES"]
+__all__ = ["DEFAULT_PANELS", "X_AXES", "PlotError", "RunCurves", "describe", "load_run", "plot_archives", "run_labels"]
 
 RETURN, CRASH, LOSS, RATE, LAG = ("charts/mean_return", "charts/crash_rate", "@loss", "@steps_per_s", "@lag")
 LOSSES = ("losses/td_loss", "losses/policy_loss")  # a run's loss: the first of these its learner publishes
@@ -198,7 +198,7 @@ def load_run(source: str | Path, progress: bool = False) -> RunCurves:
             who = "/".join(parts[3:5])
             run.by_publisher.setdefault(who, []).append((m.log_time_ns, dict(msg.values)))
     if not run.name:
-        run.name = sorted(seen_runs)[0] if len(seen_runs) == 1 else Path(source).name
+        run.name = min(seen_runs) if len(seen_runs) == 1 else Path(source).name
     for msgs in run.by_publisher.values():
         msgs.sort(key=lambda tv: tv[0])
     return run
@@ -281,8 +281,11 @@ def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, 
                          fontsize=10)
         ax.grid(alpha=0.3)
     if not drawn:
+        names = sorted(set().union(*(r.names() for r in runs)))
         raise PlotError(f"nothing to plot: the Metrics messages of {[str(s) for s in sources]} hold none of the "
-                        f"plotted metrics ({', '.join(sorted({p[0] for p in panels if p}))})")
+                        f"plotted metrics on these axes (a run without learner/env_steps, such as an offline one, "
+                        f"has no env-step axis: try --metric NAME --x time); the metrics there are: "
+                        f"{', '.join(names) or 'none'}")
     if len(panels) == 1:  # one panel (the README's figure): the legend inside, the title above
         fig.axes[0].legend(fontsize=8, loc="lower right")
         if title:

@@ -55,7 +55,7 @@ def test_the_bridge_presents_the_monitor_user_even_in_a_roles_environment(sealed
 
 
 def test_a_foxglove_client_decodes_live_metrics_with_the_advertised_schema(sealed_run):
-    cfg, creds = sealed_run
+    cfg, _ = sealed_run
     started, stop, said = queue.Queue(), threading.Event(), []
     bridge_thread = threading.Thread(target=run_bridge, args=(FoxgloveConfig(port=0, bus=cfg),),
                                      kwargs={"out": said.append, "stop": stop, "started": started.put}, daemon=True)
@@ -138,9 +138,9 @@ def test_lanebus_monitor_feeds_foxglove_from_its_own_session(sealed_run):
     """`lanebus monitor --foxglove PORT`: the dashboard's session also feeds the bridge."""
     import io
 
+    from conftest import free_port
     from rich.console import Console
 
-    from conftest import free_port
     from deploy.monitor import MonitorConfig
     from deploy.monitor_view import run_monitor
 
