@@ -298,12 +298,15 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                     + [_Slot(a.name, "actor", "actor", ["--id", str(i)], a) for i, a in enumerate(actors)])
                 with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True,
                           desc="collect" if collecting else "train") as bar:
+                    rebased = False
                     while not watch.finished.wait(0.25):
                         supervisor.check(roles)
                         m = watch.learner
-                        if resume is not None and bar.initial == 0 and m.get("learner/env_steps", 0) > 0:
-                            bar.reset()  # steps/s and time left count from the resumed learner's first steps
-                            bar.initial = min(int(m["learner/env_steps"]), cfg.steps)
+                        if resume is not None and not rebased and m.get("learner/env_steps", 0) > 0:
+                            rebased = True  # steps/s and time left count from the resumed learner's first steps
+                            if not quiet:  # (a disabled tqdm has no counters to reset)
+                                bar.reset()
+                                bar.initial = min(int(m["learner/env_steps"]), cfg.steps)
                         bar.n = min(int(m.get("learner/env_steps", 0)), cfg.steps)
                         bar.set_postfix({"episodes": int(m.get("learner/episodes", 0)),
                                          "return": f"{m.get('charts/mean_return', float('nan')):.2f}",
