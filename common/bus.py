@@ -104,8 +104,8 @@ def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_mem
     except zenoh.ZError as exc:
         where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
         hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
-                else "is `lanebus train` running there, started by this user (its router admits only "
-                     "clients with the run's credentials)? pass --bus.connect ENDPOINT")
+                else "is `lanebus train` (or `lanebus router`) running there? a run's own router admits only "
+                     "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
         raise BusError(f"could not {where}: {exc}; {hint}") from None
 
 

@@ -192,6 +192,10 @@ class BusConfig:
     auth: bool = option(True, "`train`: its router admits only clients with the run's credentials, made per run "
                               "and readable only by you (roles and tools you start find them by endpoint); "
                               "false: anyone who can reach the endpoint may join the run")
+    router: str = option("auto", "`train`: 'embed' its own router on --bus.listen; 'external': use the router "
+                                 "already at --bus.connect (`lanebus router`, or any Zenoh router; its config "
+                                 "decides auth); 'auto': external when --bus.connect is given and --bus.listen "
+                                 "is not, else embed", choices=("auto", "embed", "external"))
 
 
 @dataclass(frozen=True)

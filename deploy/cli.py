@@ -25,6 +25,8 @@ ROLES = {
     "actor": "one actor process: drives an env and publishes rollouts (started by train)",
     "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
     "record": "the recorder process: archives every message of a run to MCAP (started by train)",
+    "router": "a Zenoh router on its own (--bus.listen, --bus.config-file), up across runs: `train --bus.connect` "
+              "and roles started by hand on any host use it",
     "inspect": "print an MCAP archive's channels (counts, rates, sizes, sequence gaps), policy versions, run "
                "config, time span, schemas, metadata and whether it was finished",
     "replay": "publish archived messages back onto the bus (their original bytes, in log-time order) at the "
@@ -308,6 +310,10 @@ def main(argv: list[str] | None = None) -> int:
             from actors.main import run_actor
 
             run_actor(cfg, args.id)
+        elif args.role == "router":
+            from deploy.router import run_router
+
+            run_router(cfg.bus)
         elif args.role == "learner":
             from learner.main import run_learner
 
@@ -342,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.role == "train":
             print("lanebus train: interrupted; every role was stopped and the archive finished", file=sys.stderr)
+        if args.role == "router":
+            print("lanebus router: stopped", file=sys.stderr)
         return 130
     except Exception as exc:
         from common.archive import ArchiveError

@@ -223,6 +223,13 @@ def _which_failed(roles: list[_Role], settle_s: float = 2.0, culprit: _Role | No
             f"{' (then: ' + others + ')' if others else ''}\n{culprit.tail()}")
 
 
+def external_router(bus: BusConfig) -> bool:
+    """Whether `train` uses a router already running at ``bus.connect`` instead of embedding one."""
+    if bus.router != "auto":
+        return bus.router == "external"
+    return bus.listen == DEFAULT_ENDPOINT and bus.connect != DEFAULT_ENDPOINT
+
+
 def roles_endpoint(bus: BusConfig) -> BusConfig:
     """The roles `train` starts connect to its own router: ``--bus.listen`` alone moves both, unless it
     binds every interface (0.0.0.0, [::]), where the roles keep ``--bus.connect``."""
@@ -264,9 +271,13 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
         return r
 
     # the router admits only clients with this run's credentials (common/credentials.py)
-    creds = RunCredentials.create(cfg.bus.listen, cfg.run) if cfg.bus.auth and not cfg.bus.config_file else None
+    # an external router's own config decides who may join: no per-run credentials then
+    external = external_router(cfg.bus)
+    creds = (RunCredentials.create(cfg.bus.listen, cfg.run)
+             if cfg.bus.auth and not cfg.bus.config_file and not external else None)
     try:
-        with Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen, credentials=creds) as bus:
+        with (Bus(cfg.bus, cfg.run, "launcher", 0, mode="client") if external else
+              Bus(cfg.bus, cfg.run, "launcher", 0, mode="router", listen=cfg.bus.listen, credentials=creds)) as bus:
             # only once the router is up: a failed start leaves no folder
             folder = RunFolder(Path(resume)) if resume is not None else RunFolder.create(cfg.out, cfg.run)
             run_dir = folder.root
@@ -278,7 +289,8 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
             bus.subscribe(keys.all_metrics(cfg.run), "Metrics", watch.on_metrics)
             bus.subscribe(keys.status(cfg.run), "Control", watch.on_control)
             control = bus.publisher(keys.control(cfg.run))
-            out(f"lanebus: run {cfg.run!r} in {run_dir}; router on {cfg.bus.listen}; {cfg.actors} actor(s)")
+            where = f"the router at {cfg.bus.connect}" if external else f"router on {cfg.bus.listen}"
+            out(f"lanebus: run {cfg.run!r} in {run_dir}; {where}; {cfg.actors} actor(s)")
             try:
                 recorder_args = ["--archive", str(folder.archive)]
                 recorder = start("recorder", "record", recorder_args)
