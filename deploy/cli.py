@@ -348,8 +348,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.role == "train":
             print("lanebus train: interrupted; every role was stopped and the archive finished", file=sys.stderr)
-        if args.role == "router":
-            print("lanebus router: stopped", file=sys.stderr)
         return 130
     except Exception as exc:
         from common.archive import ArchiveError

@@ -13,6 +13,7 @@ anyone who can reach the endpoint: bind it to an interface only the run's hosts 
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 import threading
 
@@ -23,11 +24,20 @@ __all__ = ["run_router"]
 
 
 def run_router(bus: BusConfig, stop: threading.Event | None = None) -> None:
-    """Serve until ``stop`` is set or the process is interrupted (KeyboardInterrupt)."""
+    """Serve until ``stop`` is set; Ctrl-C or SIGTERM ends the process at once (exit code 130).
+
+    An interrupted router does not close its session: Zenoh would wait for the links of clients that
+    went away without closing theirs (roles end with ``os._exit``) for up to the lease, 60 s. The
+    process ends and the OS closes its sockets; its clients see the router gone."""
     stop = stop or threading.Event()
     plain = bus if bus.config_file else dataclasses.replace(bus, auth=False)  # no run: no per-run credentials
-    with Bus(plain, "router", "router", 0, mode="router", listen=bus.listen, token=False):
-        how = f"config {bus.config_file}" if bus.config_file else "no auth: anyone who reaches it may join"
-        print(f"lanebus router: listening on {bus.listen} ({how}); Ctrl-C stops it", file=sys.stderr, flush=True)
+    router = Bus(plain, "router", "router", 0, mode="router", listen=bus.listen, token=False)
+    how = f"config {bus.config_file}" if bus.config_file else "no auth: anyone who reaches it may join"
+    print(f"lanebus router: listening on {bus.listen} ({how}); Ctrl-C stops it", file=sys.stderr, flush=True)
+    try:
         while not stop.wait(1.0):
             pass
+    except KeyboardInterrupt:
+        print("lanebus router: stopped", file=sys.stderr, flush=True)
+        os._exit(130)
+    router.close()
