@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import sys
 import threading
 
@@ -30,6 +31,9 @@ def run_router(bus: BusConfig, stop: threading.Event | None = None) -> None:
     went away without closing theirs (roles end with ``os._exit``) for up to the lease, 60 s. The
     process ends and the OS closes its sockets; its clients see the router gone."""
     stop = stop or threading.Event()
+    # Ctrl-C must stop it even where SIGINT came ignored (a shell's background job, nohup): Python then
+    # installs no handler of its own
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     plain = bus if bus.config_file else dataclasses.replace(bus, auth=False)  # no run: no per-run credentials
     router = Bus(plain, "router", "router", 0, mode="router", listen=bus.listen, token=False)
     how = f"config {bus.config_file}" if bus.config_file else "no auth: anyone who reaches it may join"

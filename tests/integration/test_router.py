@@ -11,6 +11,19 @@ from common.config import BusConfig
 from deploy.launcher import external_router
 
 
+def _start_router(tmp_path, endpoint):
+    """`lanebus router` with its output in a file (a pipe nobody reads could fill and block it)."""
+    log = tmp_path / "router.log"
+    with open(log, "w") as out:
+        router = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.listen", endpoint],
+                                  stdout=out, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while "listening on" not in log.read_text() and router.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "listening on" in log.read_text(), log.read_text()
+    return router, log
+
+
 def test_which_router_train_uses():
     assert not external_router(BusConfig())  # the local default: its own
     assert external_router(BusConfig(connect="tcp/10.0.0.5:7450"))  # --bus.connect alone: that one
@@ -20,10 +33,8 @@ def test_which_router_train_uses():
 
 
 def test_runs_use_a_standalone_router_that_outlives_them(tmp_path, endpoint):
-    router = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.listen", endpoint],
-                              stderr=subprocess.PIPE, text=True)
+    router, log = _start_router(tmp_path, endpoint)
     try:
-        assert "listening on" in router.stderr.readline()
         for run in ("first", "second"):
             res = subprocess.run(
                 [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
@@ -37,7 +48,7 @@ def test_runs_use_a_standalone_router_that_outlives_them(tmp_path, endpoint):
             assert router.poll() is None  # still up for the next run
         router.send_signal(signal.SIGINT)
         assert router.wait(30) == 130
-        assert "lanebus router: stopped" in router.stderr.read()
+        assert "lanebus router: stopped" in log.read_text()
     finally:
         if router.poll() is None:
             router.kill()
@@ -47,11 +58,9 @@ def test_runs_use_a_standalone_router_that_outlives_them(tmp_path, endpoint):
 def test_an_actor_started_by_hand_joins_a_running_run(tmp_path, endpoint):
     """The run's launcher starts one actor; a second one, started by hand with the run's config.json (as on
     another host), joins through the same router, gets the weights and is learned from and archived."""
-    router = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.listen", endpoint],
-                              stderr=subprocess.PIPE, text=True)
+    router, log = _start_router(tmp_path, endpoint)
     extra = None
     try:
-        assert "listening on" in router.stderr.readline()
         launcher = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "6000", "--actors", "1",
              "--actor-ids", "2", "--dqn.hidden", "16", "--eval.episodes", "2", "--eval.select-every", "0",
