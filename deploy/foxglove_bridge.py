@@ -32,7 +32,8 @@ from common import keys, wire
 from common.bus import Bus
 from common.config import BusConfig
 from common.credentials import Credential, RunCredentials
-from common.options import ConfigError, check_ranges, from_dict, option, overrides_from_args
+from common.options import check_ranges, from_dict, option, overrides_from_args
+from deploy.monitor import check_run_flag
 
 __all__ = ["SDK_MISSING", "BridgeStats", "FoxgloveBridge", "FoxgloveConfig", "foxglove_config", "monitor_credential",
            "run_bridge", "schema_of"]
@@ -55,11 +56,7 @@ class FoxgloveConfig:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.run:
-            try:
-                keys.validate_run_name(self.run)
-            except ValueError as exc:
-                raise ConfigError(f"--run: {exc}") from None
+        check_run_flag(self.run)
 
 
 def foxglove_config(args) -> FoxgloveConfig:

@@ -63,11 +63,16 @@ class MonitorConfig:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.run:
-            try:
-                keys.validate_run_name(self.run)
-            except ValueError as exc:
-                raise ConfigError(f"--run: {exc}") from None
+        check_run_flag(self.run)
+
+
+def check_run_flag(run: str) -> None:
+    """ConfigError naming --run unless it is empty (every run) or a valid run name."""
+    if run:
+        try:
+            keys.validate_run_name(run)
+        except ValueError as exc:
+            raise ConfigError(f"--run: {exc}") from None
 
 
 def monitor_config(args) -> MonitorConfig:
