@@ -47,6 +47,9 @@ class EnvConfig:
                           choices=("lateral", "primitives"))
     base: str = option("highway-fast-v0", "lane switching: the highway-env scenario underneath",
                        choices=("highway-fast-v0", "highway-v0"))
+    sim: str = option("fast", "lane switching simulator: 'fast' (lanebus's sorted neighbour search, cheaper IDM/MOBIL "
+                      "arithmetic, kinematics without pandas: about 2x the steps/s) or 'stock' (highway-env's own "
+                      "code); both compute the same episodes, float for float", choices=("fast", "stock"))
     traffic_speeds: tuple[float, ...] = option(
         DEFAULT_TRAFFIC_SPEEDS,
         "mixed traffic: other cars' preferred speeds [m/s] as (weight, low, high) triples of a mixture of "

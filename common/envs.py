@@ -26,16 +26,15 @@ LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 
 def _make_lane_switch(render_mode=None, **options):
     """The lane-switch env; ``options`` are :class:`EnvConfig` fields (``gym.make(LANE_SWITCH_ID, cars=20)``)."""
-    from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
-
-    from common.lane_switch import LaneSwitchEnv, LaneSwitchFastEnv, lane_switch_config
+    from common import lane_switch as ls
 
     cfg = EnvConfig(**options)
-    classes = {"highway-fast-v0": (LaneSwitchFastEnv, HighwayEnvFast), "highway-v0": (LaneSwitchEnv, HighwayEnv)}
+    classes = {"highway-fast-v0": (ls.LaneSwitchFastEnv, ls.StockHighwayFastEnv),
+               "highway-v0": (ls.LaneSwitchEnv, ls.StockHighwayEnv)}
     if cfg.base not in classes:
         raise ValueError(f"base={cfg.base!r} is not valid; choose one of {list(classes)}")
     lanebus_env, highway_env = classes[cfg.base]
-    return (highway_env if cfg.variant == "stock" else lanebus_env)(config=lane_switch_config(cfg),
+    return (highway_env if cfg.variant == "stock" else lanebus_env)(config=ls.lane_switch_config(cfg),
                                                                      render_mode=render_mode)
 
 

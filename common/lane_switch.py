@@ -37,8 +37,11 @@ from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
+from common.fast_sim import SIMS, FastSimulation
+from common.fast_vehicles import FAST_IDM_VEHICLE
 
 __all__ = ["CruiseControlVehicle", "LaneGapsObservation", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
+           "StockHighwayEnv", "StockHighwayFastEnv",
            "VARIANTS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
 
 VARIANTS = ("mixed", "uniform", "stock")
@@ -229,12 +232,20 @@ class _LaneSwitch:
         return info
 
 
-class LaneSwitchEnv(_LaneSwitch, HighwayEnv):
+class LaneSwitchEnv(FastSimulation, _LaneSwitch, HighwayEnv):
     """Lane switching on highway-v0 (15 Hz simulation)."""
 
 
-class LaneSwitchFastEnv(_LaneSwitch, HighwayEnvFast):
+class LaneSwitchFastEnv(FastSimulation, _LaneSwitch, HighwayEnvFast):
     """Lane switching on highway-fast-v0 (5 Hz simulation; only the ego's collisions are checked): the default."""
+
+
+class StockHighwayEnv(FastSimulation, HighwayEnv):
+    """Variant 'stock': highway-env's highway-v0 as it is (its ego, traffic and reward), on either simulator."""
+
+
+class StockHighwayFastEnv(FastSimulation, HighwayEnvFast):
+    """Variant 'stock' on highway-fast-v0."""
 
 
 def _observation(observation: str, vehicles: int) -> dict:
@@ -272,6 +283,8 @@ def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
         raise ValueError(f"variant={env.variant!r} is not valid; choose one of {list(VARIANTS)}")
     if env.actions not in ("lateral", "primitives"):
         raise ValueError(f"actions={env.actions!r} is not valid; choose one of ['lateral', 'primitives']")
+    if env.sim not in SIMS:
+        raise ValueError(f"sim={env.sim!r} is not valid; choose one of {list(SIMS)}")
     mixed = env.variant == "mixed"
     return {
         "lanes_count": 3,
@@ -285,4 +298,6 @@ def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
         "set_speed": env.set_speed if mixed else None,
         "crash_penalty": env.crash_penalty,
         "lane_change_cost": env.lane_change_cost,
+        "sim": env.sim,  # 'fast': common/fast_sim.py, the same episodes as highway-env's own code ('stock')
+        "other_vehicles_type": FAST_IDM_VEHICLE if env.sim == "fast" else "highway_env.vehicle.behavior.IDMVehicle",
     }
