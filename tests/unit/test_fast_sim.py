@@ -73,37 +73,43 @@ def test_the_other_variants_and_observations_equal_stock(cfg):
     assert length >= 5
 
 
+class _CompareAfterEachFrame:
+    """Stands in for ``road.step``: steps the frame, then observes the state both ways and compares."""
+
+    def __init__(self, env):
+        u = env.unwrapped
+        assert type(u.observation_type) is FastKinematicObservation
+        self.u, self.frame, self.states = u, u.road.step, 0
+        self.stock = KinematicObservation(u, **{k: v for k, v in u.config["observation"].items() if k != "type"})
+        u.road.step = self
+
+    def __call__(self, dt):
+        self.frame(dt)
+        obs, expected = self.u.observation_type.observe(), self.stock.observe()
+        assert obs.shape == expected.shape == (self.stock.vehicles_count, 5)
+        assert obs.dtype == expected.dtype == np.float32
+        assert np.abs(obs - expected).max() == 0.0, (self.u.config["variant"], self.stock.vehicles_count, self.states)
+        self.states += 1
+
+
 @pytest.mark.parametrize("variant", ["mixed", "uniform", "stock"])
 def test_the_kinematics_observation_is_the_stock_array(variant):
     """Both observations of the same state after every simulation frame of several episodes: max |fast - stock|
-    == 0, thousands of states per variant."""
+    == 0, a thousand states and more per variant."""
     states = 0
     for vehicles in (5, 10):
         env = make_env(EnvConfig(variant=variant, vehicles=vehicles), seed=0)
-        u = env.unwrapped
         rng = np.random.default_rng(vehicles)
         steps, seed = 0, 100
         while steps < 100:
             env.reset(seed=seed)
-            assert type(u.observation_type) is FastKinematicObservation
-            stock = KinematicObservation(u, **{k: v for k, v in u.config["observation"].items() if k != "type"})
-            frame = u.road.step
-
-            def frame_then_compare(dt, frame=frame, stock=stock):
-                nonlocal states
-                frame(dt)
-                obs, expected = u.observation_type.observe(), stock.observe()
-                assert obs.shape == expected.shape == (vehicles, 5) and obs.dtype == expected.dtype == np.float32
-                assert np.abs(obs - expected).max() == 0.0, (variant, vehicles, seed, steps)
-                states += 1
-
-            u.road.step = frame_then_compare  # the road is new each reset
+            compare = _CompareAfterEachFrame(env)  # the road is new each reset
             done = False
             while not done:
                 action = int(rng.integers(env.action_space.n)) if rng.random() < 0.3 else stay_action(env)
                 _, _, terminated, truncated, _ = env.step(action)
                 steps, done = steps + 1, terminated or truncated
-            seed += 1
+            states, seed = states + compare.states, seed + 1
     assert states >= 1000
 
 
