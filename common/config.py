@@ -48,7 +48,7 @@ class EnvConfig:
     base: str = option("highway-fast-v0", "lane switching: the highway-env scenario underneath",
                        choices=("highway-fast-v0", "highway-v0"))
     sim: str = option("fast", "lane switching simulator: 'fast' (lanebus's sorted neighbour search, cheaper IDM/MOBIL "
-                      "arithmetic, kinematics without pandas: about 2x the steps/s) or 'stock' (highway-env's own "
+                      "arithmetic, kinematics without pandas: about 5x the steps/s) or 'stock' (highway-env's own "
                       "code); both compute the same episodes, float for float", choices=("fast", "stock"))
     traffic_speeds: tuple[float, ...] = option(
         DEFAULT_TRAFFIC_SPEEDS,

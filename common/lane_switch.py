@@ -19,6 +19,9 @@ ego: lanebus's task before mixed traffic), ``stock`` (highway-env's own ego
 without cruise control, stock traffic and reward, to set figures beside
 highway-env's published DQN recipe).
 
+Simulator (``sim``): ``fast`` (the default, common/fast_sim.py) or ``stock``
+(highway-env's own code); both compute the same episodes, float for float.
+
     env = LaneSwitchFastEnv(config=lane_switch_config(EnvConfig(cars=20)))
 """
 
