@@ -114,26 +114,49 @@ def test_the_kinematics_observation_is_the_stock_array(variant):
 
 
 def test_neighbour_and_close_car_searches_break_ties_as_stock():
-    """Cars at the same longitudinal coordinate, on a lane's margin, and exactly at the perception distance."""
-    env = make_env(EnvConfig(cars=4, sim="stock"), seed=0)
+    """Cars at the same longitudinal coordinate, on a lane's margin, and at the perception distance: the same
+    cars from both roads, each car built on its own road (so the fast road sees its own lanes)."""
+    env = make_env(EnvConfig(cars=1, sim="stock"), seed=0)
     env.reset(seed=0)
-    stock = env.unwrapped.road
-    ego = stock.vehicles[0]
-    x, y = ego.position
-    layout = [(x + 20, y), (x + 20, y), (x - 15, y + 3.0), (x - 15, y + 1.0), (x + 200.0, y), (x - 15, y),
-              (x + 7.5, y + 4.0), (x + 7.5, y + 4.0), (x + 199.99999999, y), (x - 40, y - 4.0)]
-    cars = [ego] + [IDMVehicle(stock, np.array(p, dtype=float), speed=20.0) for p in layout]
-    stock.vehicles = cars
-    fast = FastRoad(network=fast_network(stock.network), vehicles=cars, np_random=stock.np_random)
-    for car in cars:
-        for lane_index in stock.network.lanes_dict():
-            assert fast.neighbour_vehicles(car, lane_index) == stock.neighbour_vehicles(car, lane_index)
+    network = env.unwrapped.road.network
+    x, y = env.unwrapped.vehicle.position
+    layout = [(x, y), (x + 20, y), (x + 20, y), (x - 15, y + 3.0), (x - 15, y + 1.0), (x + 200.0, y), (x - 15, y),
+              (x + 7.5, y + 4.0), (x + 7.5, y + 4.0), (x + 199.99999999, y), (x - 40, y - 4.0), (x - 10.0, y + 3.01)]
+    roads = Road(network=network), FastRoad(network=fast_network(network))
+    for road in roads:
+        road.vehicles = [IDMVehicle(road, np.array(p, dtype=float), speed=20.0) for p in layout]
+
+    def numbers(road, found):
+        return [None if v is None else road.vehicles.index(v) for v in found]
+
+    stock, fast = roads
+    for i in range(len(layout)):
+        for lane_index in network.lanes_dict():
+            expected = numbers(stock, stock.neighbour_vehicles(stock.vehicles[i], lane_index))
+            assert numbers(fast, fast.neighbour_vehicles(fast.vehicles[i], lane_index)) == expected, (i, lane_index)
         for see_behind in (True, False):
             for count in (None, 3):
-                expected = stock.close_objects_to(car, 200.0, count=count, see_behind=see_behind)
-                assert fast.close_objects_to(car, 200.0, count=count, see_behind=see_behind) == expected
-    front, rear = stock.neighbour_vehicles(ego, ego.lane_index)
-    assert front is cars[2] and rear is cars[3]  # the last of a tie in front, the first behind (on the margin)
+                expected = numbers(stock, stock.close_objects_to(stock.vehicles[i], 200.0, count, see_behind))
+                assert numbers(fast, fast.close_objects_to(fast.vehicles[i], 200.0, count, see_behind)) == expected
+    assert numbers(stock, stock.neighbour_vehicles(stock.vehicles[0])) == [2, 3]  # the last of a tie in front,
+    #                                                                               the first behind (on the margin)
+    assert 9 in numbers(stock, stock.close_objects_to(stock.vehicles[0], 200.0))  # just inside the distance
+    assert 5 not in numbers(stock, stock.close_objects_to(stock.vehicles[0], 200.0))  # exactly at it: out
+
+
+def _frames(sim: str) -> list[np.ndarray]:
+    env = make_env(EnvConfig(sim=sim), seed=0, render_mode="rgb_array")
+    env.reset(seed=4)
+    frames = [env.render()]
+    for action in (0, 1, 2):
+        env.step(action)
+        frames.append(env.render())
+    env.close()
+    return frames
+
+
+def test_the_renderer_draws_the_same_frames():
+    assert all(np.array_equal(a, b) and a.std() > 0 for a, b in zip(_frames("stock"), _frames("fast"), strict=True))
 
 
 def test_fast_is_the_default_and_stock_is_highway_envs_own_code():
