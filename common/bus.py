@@ -24,7 +24,8 @@ import zenoh
 
 from common import keys
 from common.config import BusConfig
-from common.credentials import Credential, RunCredentials, access_control
+from common.access import access_control
+from common.credentials import Credential, RunCredentials
 from common.wire import WireError, decode, encode
 
 __all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
@@ -66,7 +67,7 @@ STALL_TOLERANCE_S = 60
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
                  credentials: RunCredentials | Credential | None = None, shared_memory: bool = False) -> zenoh.Config:
     """The session's config. Without ``bus.config_file`` (which then decides everything about auth): a router
-    given the run's ``credentials`` admits only their two users, with their access control; a client
+    given the run's ``credentials`` admits only their users, with their access control (common/access.py); a client
     presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py).
     ``shared_memory`` is off by default: payloads over 3 KB then go inline over the TCP link instead of
     through Zenoh's shared-memory pool, whose buffers a local subscriber that has not read them yet loses
@@ -75,10 +76,9 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
     if not bus.config_file and bus.auth:
         if mode == "router" and isinstance(credentials, RunCredentials):
-            who = credentials.role
+            who = None  # the router presents nothing: its own messages (the launcher's control) pass no rule
             conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(credentials.users_file)))
-            conf.insert_json5("access_control", json.dumps(access_control(
-                keys.run_prefix(credentials.run), credentials.role.user, credentials.monitor.user)))
+            conf.insert_json5("access_control", json.dumps(access_control(credentials.usernames, credentials.run)))
         else:
             who = credentials if isinstance(credentials, Credential) else RunCredentials.find(bus.connect)
         if who is not None:
@@ -151,6 +151,9 @@ class Bus:
 
         def on_sample(sample: zenoh.Sample) -> None:
             k = str(sample.key_expr)
+            if not keys.is_concrete(k):  # a put on `lanebus/r/*` passes the router's deny rules (common/access.py)
+                self.drops.drop("wildcard_key", k, "published on a key expression with wildcards")
+                return
             try:
                 msg = decode(type_name or keys.message_type(k), sample.payload.to_bytes())
                 callback(k, msg)
@@ -182,6 +185,9 @@ class Bus:
         for answer in self.session.get(key, timeout=timeout):
             sample = answer.ok
             if sample is None:
+                continue
+            if not keys.is_concrete(str(sample.key_expr)):
+                self.drops.drop("wildcard_key", key, f"a reply on {sample.key_expr}")
                 continue
             try:
                 return decode(type_name, sample.payload.to_bytes())

@@ -1,21 +1,20 @@
-"""Per-run bus credentials and access control: who may join a local run's router, and what they may send.
+"""Per-run bus credentials: who may join a local run's router, each role as its own user.
 
-``lanebus train`` makes two users per run, each with a random password, and its
-embedded router admits only Zenoh clients that present one of them (Zenoh's
-usrpwd authentication), with access control on top:
+``lanebus train`` makes one user per identity per run (learner, actor, recorder, monitor, replay), each
+with a random password, and its embedded router admits only Zenoh clients that present one of them
+(Zenoh's usrpwd authentication), with the access control of common/access.py on top: only the learner
+may publish weights, credit, generation and status, only actors rollouts and fitness, the monitor
+nothing; only the launcher, which is the router itself, publishes control.
 
-- the **role** user (the recorder, learner and actors the launcher starts; they get
-  its file through ``$LANEBUS_ROLE_CREDENTIALS``) may publish data, but not on the
-  run's ``control`` key: only the launcher, which is the router itself, can stop a run;
-- the **monitor** user (any tool the same user starts against the endpoint finds
-  it with no flags) may subscribe and query, and publish nothing.
+- each role the launcher starts gets its own identity's file through ``$LANEBUS_ROLE_CREDENTIALS``;
+- the **monitor** user: any tool the same user starts against the endpoint finds it with no flags;
+- the **replay** user: ``lanebus replay`` onto a live run (any data key, never control).
 
-Both files are readable only by the user who started the run, found by the
-router's endpoint, and removed when the run ends. Anyone else cannot open a
-session at all.
+Every file is readable only by the user who started the run, found by the router's endpoint, and
+removed when the run ends. Anyone else cannot open a session at all.
 
     run = RunCredentials.create("tcp/127.0.0.1:7450", run="local")   # the launcher
-    found = RunCredentials.find("tcp/127.0.0.1:7450")                 # a role (role user) or a tool (monitor)
+    found = RunCredentials.find("tcp/127.0.0.1:7450")                 # a role (its own user) or a tool (monitor)
 """
 
 from __future__ import annotations
@@ -27,9 +26,13 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["RunCredentials", "Credential", "credentials_dir", "ROLE_CREDENTIALS_ENV", "access_control"]
+from common.access import IDENTITIES
 
-ROLE_CREDENTIALS_ENV = "LANEBUS_ROLE_CREDENTIALS"  # the role user's file, set by the launcher for its roles
+__all__ = ["RunCredentials", "Credential", "credentials_dir", "ROLE_CREDENTIALS_ENV", "RUN_IDENTITIES"]
+
+ROLE_CREDENTIALS_ENV = "LANEBUS_ROLE_CREDENTIALS"  # a role's own identity file, set by the launcher for each role
+# a local run's identities: its coordinator is the router itself and needs no user
+RUN_IDENTITIES = tuple(i for i in IDENTITIES if i != "coordinator")
 
 
 def credentials_dir() -> Path:
@@ -59,114 +62,107 @@ class Credential:
     password: str
 
 
-def access_control(run_prefix: str, role_user: str, monitor_user: str) -> dict:
-    """Zenoh's ``access_control`` section: roles may not publish on ``<run>/control``; monitors publish nothing."""
-    return {
-        "enabled": True,
-        "default_permission": "allow",
-        "rules": [
-            {"id": "control-is-the-launchers", "messages": ["put", "delete"], "flows": ["ingress"],
-             "permission": "deny", "key_exprs": [f"{run_prefix}/control"]},
-            {"id": "read-only", "messages": ["put", "delete", "liveliness_token", "declare_queryable"],
-             "flows": ["ingress"], "permission": "deny", "key_exprs": ["**"]},
-        ],
-        "subjects": [{"id": "roles", "usernames": [role_user]}, {"id": "monitors", "usernames": [monitor_user]}],
-        "policies": [{"rules": ["control-is-the-launchers"], "subjects": ["roles"]},
-                     {"rules": ["read-only"], "subjects": ["monitors"]}],
-    }
+def _identity_file(endpoint: str, identity: str) -> Path:
+    # not Path.with_suffix: the endpoint's dots ("127.0.0.1") would make it drop the port
+    return credentials_dir() / f"{_stem(endpoint)}.{identity}.json"
+
+
+def _read(path: Path, endpoint: str, identity: str | None = None) -> tuple[Credential, str] | None:
+    """(credential, run) from an identity file of ``endpoint`` (and of ``identity``, if given), else None."""
+    try:
+        data = json.loads(path.read_text())
+        if data.get("endpoint") != endpoint or (identity is not None and data.get("identity") != identity):
+            return None
+        return Credential(str(data["user"]), str(data["password"])), str(data.get("run", ""))
+    except (OSError, ValueError, KeyError, AttributeError):
+        return None
 
 
 @dataclass(frozen=True)
 class RunCredentials:
+    """A local run's users, one per identity of RUN_IDENTITIES, and their files."""
+
     endpoint: str
     run: str
-    role: Credential
-    monitor: Credential
+    users: dict[str, Credential]
 
-    @staticmethod
-    def _paths(endpoint: str) -> tuple[Path, Path, Path]:
-        # not Path.with_suffix: the endpoint's dots ("127.0.0.1") would make it drop the port
-        folder, stem = credentials_dir(), _stem(endpoint)
-        return folder / f"{stem}.monitor.json", folder / f"{stem}.role.json", folder / f"{stem}.users"
+    def user(self, identity: str) -> Credential:
+        return self.users[identity]
+
+    def file(self, identity: str) -> Path:
+        """The identity's file (endpoint, run, identity, user, password; mode 0600)."""
+        return _identity_file(self.endpoint, identity)
+
+    @property
+    def monitor(self) -> Credential:
+        return self.users["monitor"]
 
     @property
     def monitor_file(self) -> Path:
-        return self._paths(self.endpoint)[0]
-
-    @property
-    def role_file(self) -> Path:
-        return self._paths(self.endpoint)[1]
+        return self.file("monitor")
 
     @property
     def users_file(self) -> Path:
         """The router's dictionary of admitted ``user:password`` lines."""
-        return self._paths(self.endpoint)[2]
+        return credentials_dir() / f"{_stem(self.endpoint)}.users"
+
+    @property
+    def usernames(self) -> dict[str, str]:
+        """identity -> user name, what common/access.py builds the router's access control from."""
+        return {identity: c.user for identity, c in self.users.items()}
 
     @classmethod
     def create(cls, endpoint: str, run: str) -> "RunCredentials":
-        creds = cls(endpoint, run, Credential(f"lanebus-{run}-role", secrets.token_urlsafe(24)),
-                    Credential(f"lanebus-{run}-monitor", secrets.token_urlsafe(24)))
+        creds = cls(endpoint, run, {i: Credential(f"lanebus-{run}-{i}", secrets.token_urlsafe(24))
+                                    for i in RUN_IDENTITIES})
         folder = credentials_dir()
         folder.mkdir(parents=True, exist_ok=True)
         os.chmod(folder, 0o700)
-        for path, who in ((creds.monitor_file, creds.monitor), (creds.role_file, creds.role)):
-            _write_private(path, json.dumps({"endpoint": endpoint, "run": run, "user": who.user,
-                                             "password": who.password}))
-        _write_private(creds.users_file, "".join(f"{c.user}:{c.password}\n" for c in (creds.role, creds.monitor)))
+        for identity, who in creds.users.items():
+            _write_private(creds.file(identity), json.dumps({"endpoint": endpoint, "run": run, "identity": identity,
+                                                             "user": who.user, "password": who.password}))
+        _write_private(creds.users_file, "".join(f"{c.user}:{c.password}\n" for c in creds.users.values()))
         return creds
 
     @staticmethod
     def find(endpoint: str) -> Credential | None:
-        """What this process presents to the router on ``endpoint``: the role user if the launcher started it
-        (``$LANEBUS_ROLE_CREDENTIALS``), else the run's monitor user if this user started the run, else None."""
+        """What this process presents to the router on ``endpoint``: its own identity's file if the launcher
+        started it (``$LANEBUS_ROLE_CREDENTIALS``), else the run's monitor user if this user started the run,
+        else None."""
         role = os.environ.get(ROLE_CREDENTIALS_ENV)
-        for path in ([Path(role)] if role else []) + [RunCredentials._paths(endpoint)[0]]:
-            try:
-                data = json.loads(path.read_text())
-            except (OSError, ValueError):
-                continue
-            if data.get("endpoint") == endpoint:
-                return Credential(data["user"], data["password"])
+        for path in ([Path(role)] if role else []) + [_identity_file(endpoint, "monitor")]:
+            found = _read(path, endpoint)
+            if found is not None:
+                return found[0]
         return None
 
     @staticmethod
     def find_monitor(endpoint: str) -> tuple[Credential, str] | None:
         """The read-only monitor user for the router on ``endpoint`` and its run, if this user started that run
         (``lanebus monitor`` presents it and nothing else, even in a role's environment); None if not."""
-        try:
-            data = json.loads(RunCredentials._paths(endpoint)[0].read_text())
-            if data.get("endpoint") != endpoint:
-                return None
-            return Credential(str(data["user"]), str(data["password"])), str(data.get("run", ""))
-        except (OSError, ValueError, KeyError, AttributeError):
-            return None
+        return _read(_identity_file(endpoint, "monitor"), endpoint, "monitor")
 
     @staticmethod
-    def find_role(endpoint: str) -> tuple[Credential, str] | None:
-        """The role user for the router on ``endpoint`` and the run it belongs to, for a tool that publishes
-        (``lanebus replay``): ``$LANEBUS_ROLE_CREDENTIALS`` if that file is this endpoint's, else the role file
-        of the run this user started there; None if neither."""
+    def find_replay(endpoint: str) -> tuple[Credential, str] | None:
+        """The replay user for the router on ``endpoint`` and the run it belongs to, for a tool that publishes
+        recorded data (``lanebus replay``): ``$LANEBUS_ROLE_CREDENTIALS`` if that file is this endpoint's replay
+        user, else the replay file of the run this user started there; None if neither."""
         role = os.environ.get(ROLE_CREDENTIALS_ENV)
-        for path in ([Path(role)] if role else []) + [RunCredentials._paths(endpoint)[1]]:
-            try:
-                data = json.loads(path.read_text())
-            except (OSError, ValueError):
-                continue
-            if data.get("endpoint") == endpoint:
-                return Credential(data["user"], data["password"]), str(data.get("run", ""))
+        for path in ([Path(role)] if role else []) + [_identity_file(endpoint, "replay")]:
+            found = _read(path, endpoint, "replay")
+            if found is not None:
+                return found
         return None
 
     @staticmethod
-    def load_role(endpoint: str) -> Credential | None:
-        """The role user of the run on ``endpoint`` (what the launcher hands its roles), if this user started it."""
-        try:
-            data = json.loads(RunCredentials._paths(endpoint)[1].read_text())
-        except (OSError, ValueError):
-            return None
-        return Credential(data["user"], data["password"])
+    def load(endpoint: str, identity: str) -> Credential | None:
+        """``identity``'s user of the run on ``endpoint`` (what the launcher hands that role), if this user
+        started it."""
+        found = _read(_identity_file(endpoint, identity), endpoint, identity)
+        return found[0] if found else None
 
     def remove(self) -> None:
-        for p in (self.monitor_file, self.role_file, self.users_file):
+        for p in [self.file(i) for i in self.users] + [self.users_file]:
             try:
                 p.unlink()
             except FileNotFoundError:

@@ -17,7 +17,7 @@ __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name", "FAMILIES", "family", "with_run", "every_run", "every_run_alive", "run_of",
-    "metrics_source",
+    "metrics_source", "is_concrete", "role_metrics", "role_alive", "config", "join",
 ]
 
 ROOT = "lanebus"
@@ -101,6 +101,11 @@ def all_metrics(run: str) -> str:
     return f"{run_prefix(run)}/metrics/**"
 
 
+def role_metrics(run: str, role: str) -> str:
+    """Every metrics key of one role (``metrics/<role>/**``): only that role may publish there."""
+    return f"{run_prefix(run)}/metrics/{role}/**"
+
+
 def credit(run: str) -> str:
     return f"{run_prefix(run)}/credit"
 
@@ -133,6 +138,21 @@ def alive(run: str, role: str, ident: int) -> str:
     Liveliness tokens live apart from data: a plain subscriber on the run never sees them.
     """
     return f"{run_prefix(run)}/alive/{role}/{int(ident)}"
+
+
+def role_alive(run: str, role: str) -> str:
+    """Every liveliness token key of one role (``alive/<role>/**``)."""
+    return f"{run_prefix(run)}/alive/{role}/**"
+
+
+def config(run: str) -> str:
+    """The coordinator's queryable: its reply is the run's config as JSON."""
+    return f"{run_prefix(run)}/config"
+
+
+def join(run: str) -> str:
+    """The coordinator's queryable: its reply hands out a free actor id."""
+    return f"{run_prefix(run)}/join"
 
 
 def all_alive(run: str) -> str:
@@ -186,6 +206,15 @@ def rejected_channel(key: str) -> str:
     parts = str(key).split("/")
     family = "/".join(parts[:3]) if len(parts) >= 3 and parts[0] == ROOT else f"{ROOT}/unknown"
     return family + REJECTED_SUFFIX
+
+
+def is_concrete(key: str) -> bool:
+    """True for a key with no wildcard (``*``, ``**``, ``$*``): every key lanebus publishes on is one.
+
+    >>> is_concrete("lanebus/demo/weights"), is_concrete("lanebus/demo/*")
+    (True, False)
+    """
+    return "*" not in str(key)
 
 
 def key_actor_id(key: str) -> int | None:

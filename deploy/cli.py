@@ -71,8 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.description = ("Publish archived messages back onto the bus: each on its channel's key, its bytes\n"
                              "unchanged, in log-time order across the files, reliable and blocking (none is dropped),\n"
                              "so a recorder, a learner or any subscriber takes them as it took the live run's.")
-            p.epilog = ("Against a run started by `lanebus train`, replay presents the run's role credentials\n"
-                        "($LANEBUS_ROLE_CREDENTIALS, else the role file of the run you started on --bus.connect); that\n"
+            p.epilog = ("Against a run started by `lanebus train`, replay presents the run's replay user\n"
+                        "($LANEBUS_ROLE_CREDENTIALS if it is that user's file, else the run's *.replay.json that train\n"
+                        "wrote for you, the user who started the run on --bus.connect); that\n"
                         "run's router lets only its launcher publish on its control key, so control messages under\n"
                         "that run's name are skipped and counted. With --bus.auth false it presents none; --bus.listen\n"
                         "is not used. At the end it prints how many messages went out per family, and what was\n"

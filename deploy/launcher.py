@@ -265,7 +265,9 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
     out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
 
     def start(name: str, role: str, extra: list[str]) -> _Role:
-        env = {**os.environ, ROLE_CREDENTIALS_ENV: str(creds.role_file)} if creds is not None else None
+        # each role presents its own identity, so the router lets it say only its part (common/access.py)
+        identity = {"record": "recorder"}.get(role, role)
+        env = {**os.environ, ROLE_CREDENTIALS_ENV: str(creds.file(identity))} if creds is not None else None
         r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name), env)
         roles.append(r)
         return r

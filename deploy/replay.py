@@ -115,19 +115,20 @@ class ReplayResult:
 
 
 def _credential(bus: BusConfig) -> tuple[Credential | None, str]:
-    """What replay presents to the router, and the run those credentials belong to: the role user, since it
-    publishes (``$LANEBUS_ROLE_CREDENTIALS``, else the role file of the run this user started there). None
+    """What replay presents to the router, and the run those credentials belong to: the run's replay user, since
+    it publishes every kind of data (``$LANEBUS_ROLE_CREDENTIALS`` if it is that user's file, else the replay file
+    of the run this user started there). None
     where lanebus adds no credentials (a config file, --bus.auth false, a router without them). BusError
     if only the monitor user is to be found: a run's router lets it publish nothing."""
     if bus.config_file or not bus.auth:
         return None, ""
-    found = RunCredentials.find_role(bus.connect)
+    found = RunCredentials.find_replay(bus.connect)
     if found is not None:
         return found
     if RunCredentials.find(bus.connect) is not None:
         raise BusError(f"the router at {bus.connect} would refuse every message: the credentials here for it are "
-                       f"the run's monitor user's, which may publish nothing; replay needs the run's role user "
-                       f"(set $LANEBUS_ROLE_CREDENTIALS to the run's *.role.json, which `lanebus train` writes in "
+                       f"the run's monitor user's, which may publish nothing; replay needs the run's replay user "
+                       f"(set $LANEBUS_ROLE_CREDENTIALS to the run's *.replay.json, which `lanebus train` writes in "
                        f"{credentials_dir()} for the user who started it)")
     return None, ""
 
@@ -191,7 +192,7 @@ def replay(paths: list[str], cfg: ReplayConfig, progress: bool = True) -> Replay
         # no shared memory: a burst's big payloads would be lost to a slow local subscriber once replay leaves
         bus = Bus(cfg.bus, cfg.run or "replay", "replay", token=False, credentials=credential, shared_memory=False)
     except BusError as exc:
-        hint = "" if credential else (f"; no role credentials for it were found ($LANEBUS_ROLE_CREDENTIALS, "
+        hint = "" if credential else (f"; no replay credentials for it were found ($LANEBUS_ROLE_CREDENTIALS, "
                                       f"{credentials_dir()}), and replay publishes")
         raise BusError(f"{exc}{hint}") from None
     publishers: dict[str, object] = {}

@@ -32,14 +32,15 @@ def router(endpoint):
 
 def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, token: bool = True,
                      timeout: float = 60.0) -> Bus:
-    """A Bus into a run that `train()` is starting, with the run's role credentials (what its own roles get):
-    waits until the launcher has written them and its router is up."""
+    """A Bus into a run that `train()` is starting, as the run's ``role`` identity (what that role gets; a role
+    lanebus has no identity for, e.g. "intruder", gets the replay user's: an insider who may put any data, never
+    control): waits until the launcher has written them and its router is up."""
     from common.bus import BusError
-    from common.credentials import RunCredentials
+    from common.credentials import RUN_IDENTITIES, RunCredentials
 
     deadline = time.monotonic() + timeout
     while True:
-        creds = RunCredentials.load_role(bus_cfg.connect)  # written by train() before its router starts
+        creds = RunCredentials.load(bus_cfg.connect, role if role in RUN_IDENTITIES else "replay")  # train() writes it first
         try:
             if creds is None:
                 raise BusError(f"no run on {bus_cfg.connect} yet")

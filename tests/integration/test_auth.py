@@ -1,5 +1,7 @@
-"""A run's router admits only its two users: roles may publish data but not control, monitors publish nothing;
-the user who started the run joins with no flags; anyone else cannot open a session."""
+"""A run's router admits only its users, one per role, and lets each say only its part: the learner alone
+publishes weights, credit, generation and status, actors alone rollouts and fitness, the monitor nothing,
+nobody but the launcher control; the user who started the run joins with no flags; anyone else cannot open
+a session."""
 
 import os
 import stat
@@ -10,7 +12,20 @@ import pytest
 from common import keys, wire
 from common.bus import Bus, BusError
 from common.config import BusConfig
-from common.credentials import RunCredentials
+from common.credentials import RUN_IDENTITIES, RunCredentials
+
+RUN = "sealed"
+# what each identity may put, by key under lanebus/<run>/ (written out by hand: the router must agree)
+SUFFIXES = ("weights", "credit", "status", "generation", "rollout/0", "fitness/0", "control", "metrics/learner/0",
+            "metrics/actor/0", "metrics/recorder/0")
+MAY_PUT = {
+    "learner": {"weights", "credit", "status", "generation", "metrics/learner/0"},
+    "actor": {"rollout/0", "fitness/0", "metrics/actor/0"},
+    "recorder": {"metrics/recorder/0"},
+    "monitor": set(),
+    "replay": set(SUFFIXES) - {"control"},
+}
+MAY_HOLD_TOKEN = {"learner": {"learner"}, "actor": {"actor"}, "recorder": {"recorder"}, "monitor": set(), "replay": set()}
 
 
 def _wait(pred, timeout=3.0):
@@ -26,47 +41,84 @@ def creds_dir(tmp_path, monkeypatch):
     return tmp_path / "creds"
 
 
-def test_who_may_join_and_what_they_may_send(endpoint, creds_dir):
+def test_each_role_says_only_its_part(endpoint, creds_dir):
     cfg = BusConfig(connect=endpoint, listen=endpoint)
-    creds = RunCredentials.create(endpoint, "sealed")
-    for path in (creds.role_file, creds.monitor_file, creds.users_file):
+    creds = RunCredentials.create(endpoint, RUN)
+    assert set(creds.users) == set(MAY_PUT) and len({c.user for c in creds.users.values()}) == len(MAY_PUT)
+    for path in [creds.file(i) for i in RUN_IDENTITIES] + [creds.users_file]:
         assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
     assert stat.S_IMODE(os.stat(creds_dir).st_mode) == 0o700
-    control, data = [], []
-    with Bus(cfg, "sealed", "launcher", 0, mode="router", listen=endpoint, credentials=creds) as launcher:
-        with Bus(cfg, "sealed", "learner", 0, credentials=RunCredentials.load_role(endpoint)) as role:
-            role.subscribe(keys.control("sealed"), "Control", lambda _k, m: control.append(m.reason))
-            role.subscribe(keys.weights("sealed"), "Weights", lambda _k, m: data.append(m.version))
-            with pytest.raises(BusError, match="credentials"):  # presents none
-                Bus(BusConfig(connect=endpoint, auth=False), "sealed", "intruder", 0)
-            (creds_dir / "elsewhere").mkdir()
-            os.environ["LANEBUS_CREDENTIALS_DIR"] = str(creds_dir / "elsewhere")  # another user: nothing to find
-            with pytest.raises(BusError):
-                Bus(cfg, "sealed", "intruder", 1)
-            os.environ["LANEBUS_CREDENTIALS_DIR"] = str(creds_dir)
-            with Bus(cfg, "sealed", "monitor", 0, token=False) as monitor, \
-                    Bus(cfg, "sealed", "actor", 0, credentials=RunCredentials.load_role(endpoint)) as actor:
-                seen = []
-                monitor.subscribe(keys.weights("sealed"), "Weights", lambda _k, m: seen.append(m.version))
-                time.sleep(0.3)
-                actor.publisher(keys.weights("sealed")).put(wire.encode(wire.Weights(version=1)))  # a role: data
-                actor.publisher(keys.control("sealed")).put(wire.encode(wire.Control(command=wire.Control.STOP,
-                                                                                      reason="role")))
-                monitor.publisher(keys.weights("sealed")).put(wire.encode(wire.Weights(version=2)))  # read-only
-                monitor.publisher(keys.control("sealed")).put(wire.encode(wire.Control(reason="monitor")))
-                launcher.publisher(keys.control("sealed")).put(wire.encode(wire.Control(reason="launcher")))
-                assert _wait(lambda: control and data and seen)
+    heard, tokens = [], set()
+    prefix = keys.run_prefix(RUN) + "/"
+    with Bus(cfg, RUN, "launcher", 0, mode="router", listen=endpoint, credentials=creds) as launcher:
+        with Bus(cfg, RUN, "recorder", 0, token=False, credentials=RunCredentials.load(endpoint, "recorder")) as ear:
+            ear.subscribe_raw(keys.everything(RUN), lambda s: heard.append(
+                (str(s.key_expr).removeprefix(prefix), s.payload.to_bytes().decode())))
+            ear.watch_alive(keys.all_alive(RUN), lambda k, alive: alive and tokens.add(k))
+            time.sleep(0.3)
+            sessions = {i: Bus(cfg, RUN, i, 0, token=False, credentials=RunCredentials.load(endpoint, i))
+                        for i in MAY_PUT}
+            held = []
+            try:
+                for n, (identity, bus) in enumerate(sessions.items()):
+                    for suffix in SUFFIXES:
+                        bus.session.put(prefix + suffix, identity.encode())
+                    for role in ("launcher", "learner", "actor", "recorder"):  # token id n: whose it is
+                        held.append(bus.session.liveliness().declare_token(keys.alive(RUN, role, 10 + n)))
+                launcher.session.put(prefix + "control", b"launcher")
+                assert _wait(lambda: ("control", "launcher") in heard and len(tokens) >= 3)
                 time.sleep(0.5)
-    assert control == ["launcher"]  # only the launcher (the router itself) reaches the control key
-    # the monitor sees the run's data, and what it sends reaches nobody (only its own session, locally)
-    assert data == [1] and 1 in seen
+            finally:
+                for bus in sessions.values():
+                    bus.close()
+    for identity, allowed in MAY_PUT.items():
+        assert {s for s, who in heard if who == identity} == allowed, identity
+    assert {s for s, who in heard if who == "launcher"} == {"control"}  # only the launcher (the router) stops a run
+    for n, identity in enumerate(MAY_PUT):
+        assert {keys.alive_role(k)[0] for k in tokens if keys.alive_role(k)[1] == 10 + n} == MAY_HOLD_TOKEN[identity]
     creds.remove()
-    assert RunCredentials.find(endpoint) is None and RunCredentials.load_role(endpoint) is None
+    assert RunCredentials.find(endpoint) is None and RunCredentials.load(endpoint, "learner") is None
+
+
+def test_only_the_learner_answers_weight_queries(endpoint, creds_dir):
+    cfg = BusConfig(connect=endpoint, listen=endpoint)
+    creds = RunCredentials.create(endpoint, RUN)
+    with Bus(cfg, RUN, "launcher", 0, mode="router", listen=endpoint, credentials=creds):
+        with Bus(cfg, RUN, "actor", 0, credentials=RunCredentials.load(endpoint, "actor")) as actor, \
+                Bus(cfg, RUN, "monitor", 0, token=False) as monitor:
+            actor.serve(keys.weights(RUN), lambda: wire.Weights(version=666))  # a forged answer: never routed
+            time.sleep(0.3)
+            assert monitor.query(keys.weights(RUN), "Weights", timeout=1.0) is None
+            with Bus(cfg, RUN, "learner", 0, credentials=RunCredentials.load(endpoint, "learner")) as learner:
+                learner.serve(keys.weights(RUN), lambda: wire.Weights(version=3))
+                time.sleep(0.3)
+                answers = [monitor.query(keys.weights(RUN), "Weights", timeout=1.0) for _ in range(3)]
+    assert [a.version for a in answers] == [3, 3, 3]
+    creds.remove()
+
+
+def test_who_may_join(endpoint, creds_dir):
+    cfg = BusConfig(connect=endpoint, listen=endpoint)
+    creds = RunCredentials.create(endpoint, RUN)
+    with Bus(cfg, RUN, "launcher", 0, mode="router", listen=endpoint, credentials=creds):
+        with pytest.raises(BusError, match="credentials"):  # presents none
+            Bus(BusConfig(connect=endpoint, auth=False), RUN, "intruder", 0)
+        (creds_dir / "elsewhere").mkdir()
+        os.environ["LANEBUS_CREDENTIALS_DIR"] = str(creds_dir / "elsewhere")  # another user: nothing to find
+        with pytest.raises(BusError):
+            Bus(cfg, RUN, "intruder", 1)
+        os.environ["LANEBUS_CREDENTIALS_DIR"] = str(creds_dir)
+        with Bus(cfg, RUN, "monitor", 0, token=False) as found:  # the user who started it: no flags
+            assert found.session is not None
+    assert RunCredentials.find(endpoint) == creds.monitor
+    creds.remove()
 
 
 def test_two_runs_on_one_host_keep_their_own_credentials(creds_dir):
     a = RunCredentials.create("tcp/127.0.0.1:7450", "a")
     b = RunCredentials.create("tcp/127.0.0.1:7451", "b")
-    assert len({a.role_file, b.role_file, a.monitor_file, b.monitor_file, a.users_file, b.users_file}) == 6
-    assert RunCredentials.load_role("tcp/127.0.0.1:7450") == a.role
+    files = {a.file(i) for i in RUN_IDENTITIES} | {b.file(i) for i in RUN_IDENTITIES} | {a.users_file, b.users_file}
+    assert len(files) == 2 * (len(RUN_IDENTITIES) + 1)
+    assert RunCredentials.load("tcp/127.0.0.1:7450", "actor") == a.user("actor")
     assert RunCredentials.find("tcp/127.0.0.1:7451") == b.monitor
+    assert RunCredentials.find_replay("tcp/127.0.0.1:7451") == (b.user("replay"), "b")

@@ -42,7 +42,7 @@ def sealed_run(endpoint, tmp_path, monkeypatch):
     """A run's router as `lanebus train` makes it (usrpwd users, access control), in a role's environment."""
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))
     creds = RunCredentials.create(endpoint, RUN)
-    monkeypatch.setenv(ROLE_CREDENTIALS_ENV, str(creds.role_file))  # the bridge must still be the monitor
+    monkeypatch.setenv(ROLE_CREDENTIALS_ENV, str(creds.file("learner")))  # the bridge must still be the monitor
     cfg = BusConfig(connect=endpoint, listen=endpoint)
     with Bus(cfg, RUN, "launcher", 0, mode="router", listen=endpoint, credentials=creds):
         yield cfg, creds
@@ -75,7 +75,7 @@ def test_a_foxglove_client_decodes_live_metrics_with_the_advertised_schema(seale
             time.sleep(0.05)
 
     try:
-        with Bus(cfg, RUN, "learner", 0, credentials=RunCredentials.load_role(cfg.connect)) as role:
+        with Bus(cfg, RUN, "learner", 0, credentials=RunCredentials.load(cfg.connect, "learner")) as role:
             publisher = threading.Thread(target=publish, args=(role.publisher(topic),), daemon=True)
             publisher.start()
             try:
@@ -152,7 +152,7 @@ def test_lanebus_monitor_feeds_foxglove_from_its_own_session(sealed_run):
     monitor.start()
     publishing = threading.Event()
     publishing.set()
-    with Bus(cfg, RUN, "learner", 0, credentials=RunCredentials.load_role(cfg.connect)) as role:
+    with Bus(cfg, RUN, "learner", 0, credentials=RunCredentials.load(cfg.connect, "learner")) as role:
         pub = role.publisher(topic)
 
         def publish():

@@ -37,14 +37,14 @@ def test_through_a_runs_access_control_it_sees_everything_and_sends_nothing(endp
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))
     cfg = BusConfig(connect=endpoint, listen=endpoint)
     creds = RunCredentials.create(endpoint, "sealed")
-    monkeypatch.setenv("LANEBUS_ROLE_CREDENTIALS", str(creds.role_file))  # a role's environment: still the monitor user
+    monkeypatch.setenv("LANEBUS_ROLE_CREDENTIALS", str(creds.file("actor")))  # a role's environment: still the monitor user
     tokens, data = [], []
     with Bus(cfg, "sealed", "launcher", 0, mode="router", listen=endpoint, credentials=creds) as launcher:
         launcher.watch_alive("lanebus/**", lambda k, alive: tokens.append((k, alive)))
         launcher.subscribe_raw("**", lambda s: data.append(str(s.key_expr)))
         state = MonitorState()
         with MonitorFeed(MonitorConfig(bus=cfg), state) as feed, \
-                Bus(cfg, "sealed", "actor", 0, credentials=RunCredentials.load_role(endpoint)) as actor:
+                Bus(cfg, "sealed", "actor", 0, credentials=RunCredentials.load(endpoint, "actor")) as actor:
             assert feed.bus is not None
             pub = actor.publisher(keys.metrics("sealed", "actor", 0))
             time.sleep(0.3)
@@ -125,7 +125,7 @@ def test_it_waits_for_the_router_and_follows_the_next_run_on_the_endpoint(endpoi
         for i, run in enumerate(("first", "second")):
             creds = RunCredentials.create(endpoint, run)
             with Bus(cfg, run, "launcher", 0, mode="router", listen=endpoint, credentials=creds), \
-                    Bus(cfg, run, "learner", 0, credentials=RunCredentials.load_role(endpoint)):
+                    Bus(cfg, run, "learner", 0, credentials=RunCredentials.load(endpoint, "learner")):
                 assert feed.maintain(now=time.monotonic() + 100) and feed.error == "" and feed.sessions == i + 1
                 assert _wait(lambda: state.current() is not None and state.current().name == run
                              and state.current().processes.get(("learner", 0)) is not None

@@ -218,7 +218,7 @@ def test_a_new_run_name_and_a_topics_filter_reach_the_real_recorder_as_a_live_st
     assert "of other families (--topics)" in res.stdout
 
 
-def test_a_live_runs_router_takes_the_replay_with_the_role_credentials_and_refusals_are_named(tmp_path, endpoint,
+def test_a_live_runs_router_takes_the_replay_with_the_replay_user_and_refusals_are_named(tmp_path, endpoint,
                                                                                                monkeypatch):
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))  # where this process finds them too
     monkeypatch.delenv("LANEBUS_ROLE_CREDENTIALS", raising=False)
@@ -227,7 +227,7 @@ def test_a_live_runs_router_takes_the_replay_with_the_role_credentials_and_refus
     sent = _write(tmp_path / "a.mcap", run="live")
     expected = [(t, d) for t, d, _, raw in sent if not raw and t != keys.control("live")]
     with Bus(cfg, "live", "launcher", 0, mode="router", listen=endpoint, credentials=creds):
-        listener = _Listener(cfg, credentials=creds.role)
+        listener = _Listener(cfg, credentials=creds.user("recorder"))
         try:
             res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--fast", "--bus.connect", endpoint)
             assert res.returncode == 0, res.stderr
@@ -235,12 +235,12 @@ def test_a_live_runs_router_takes_the_replay_with_the_role_credentials_and_refus
         finally:
             listener.bus.close()
         assert "1 control (the router of the live run live lets only its launcher publish" in res.stdout
-        creds.role_file.unlink()  # only the monitor user is left: it may publish nothing
+        creds.file("replay").unlink()  # only the monitor user is left: it may publish nothing
         res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--bus.connect", endpoint)
         assert res.returncode == 1 and "monitor user" in res.stderr and "Traceback" not in res.stderr
         creds.monitor_file.unlink()  # nothing at all: the router refuses the session
         res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--bus.connect", endpoint)
-        assert res.returncode == 1 and "no role credentials" in res.stderr and "Traceback" not in res.stderr
+        assert res.returncode == 1 and "no replay credentials" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_a_truncated_corrupt_or_garbage_file_is_one_line_for_replay_and_inspect(tmp_path, router):

@@ -204,7 +204,7 @@ def test_the_monitor_presents_the_read_only_user_only(tmp_path, monkeypatch):
     bus = BusConfig(connect=endpoint)
     assert monitor_credential(bus) == (BusConfig(connect=endpoint, auth=False), None)  # nothing: nobody's
     creds = RunCredentials.create(endpoint, "sealed")
-    monkeypatch.setenv(ROLE_CREDENTIALS_ENV, str(creds.role_file))  # even in a role's environment
+    monkeypatch.setenv(ROLE_CREDENTIALS_ENV, str(creds.file("actor")))  # even in a role's environment
     assert monitor_credential(bus) == (bus, creds.monitor)
     assert monitor_credential(BusConfig(connect=endpoint, auth=False)) == (BusConfig(connect=endpoint, auth=False),
                                                                             None)
