@@ -104,6 +104,8 @@ def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_mem
     except zenoh.ZError as exc:
         where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
         hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
+                else f"is the router there, and does it take --bus.config-file {bus.config_file}? a wrong user or "
+                     "password, or a missing or untrusted certificate, is refused the same way" if bus.config_file
                 else "is `lanebus train` (or `lanebus router`) running there? a run's own router admits only "
                      "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
         raise BusError(f"could not {where}: {exc}; {hint}") from None

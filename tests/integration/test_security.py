@@ -1,0 +1,206 @@
+"""The shipped Zenoh configs (deploy/zenoh/) with real `lanebus router` processes: each router file starts as
+shipped; with access control an actor cannot publish weights and a monitor reaches nobody; with TLS and
+user/password a wrong password cannot join; with mutual TLS a client without a certificate cannot join.
+Certificates are made here with openssl (a CA, the router's for 127.0.0.1/localhost, a client's)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from common import keys, wire
+from common.access import DEPLOY_IDENTITIES
+from common.bus import Bus, BusError
+from common.config import BusConfig
+from conftest import free_port
+from deploy.zenoh_configs import PASSWORD_PLACEHOLDER, ZENOH_DIR
+
+RUN = "secure"
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make certificates")
+
+
+def _openssl(*args: str, cwd: Path) -> None:
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+def _cert(cwd: Path, name: str, cn: str, ext: str) -> None:
+    """A P-256 key (PKCS#8) and a certificate signed by ca.pem, with the extensions ``ext``."""
+    (cwd / f"{name}.ext").write_text(ext)
+    _openssl("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", f"{name}.key",
+             "-out", f"{name}.csr", "-subj", f"/CN={cn}", cwd=cwd)
+    _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+             "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext", cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    """A folder laid out as the configs expect: secrets/{ca,router,client}.pem, their keys, users.txt."""
+    work = tmp_path_factory.mktemp("secure")
+    secrets = work / "secrets"
+    secrets.mkdir()
+    _openssl("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+             "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=lanebus test CA", cwd=secrets)
+    _cert(secrets, "router", "localhost", "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
+                                          "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth\n")
+    _cert(secrets, "client", "lanebus-host-1", "basicConstraints=CA:FALSE\nkeyUsage=digitalSignature\n"
+                                                "extendedKeyUsage=clientAuth\n")
+    (secrets / "users.txt").write_text("".join(f"{i}:{_password(i)}\n" for i in DEPLOY_IDENTITIES))
+    return work
+
+
+def _password(identity: str) -> str:
+    return f"pw-of-{identity}-0123456789"
+
+
+@pytest.fixture
+def in_workdir(workdir, monkeypatch) -> Path:
+    monkeypatch.chdir(workdir)  # the configs' secrets/ paths are relative to where a process starts
+    return workdir
+
+
+def _router(work: Path, name: str, endpoint: str):
+    """`lanebus router --bus.config-file deploy/zenoh/<name>` (the file as shipped), started in ``work``."""
+    log = work / f"router-{free_port()}.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.config-file",
+                                 str(ZENOH_DIR / name), "--bus.listen", endpoint],
+                                cwd=work, stdout=out, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while "listening on" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if "listening on" not in log.read_text():
+        proc.kill()
+        pytest.fail(f"lanebus router with {name} did not start: {log.read_text()[-2000:]}")
+    return proc
+
+
+class _Router:
+    def __init__(self, work: Path, name: str, protocol: str = "tcp"):
+        self.endpoint = f"{protocol}/127.0.0.1:{free_port()}"
+        self.proc = _router(work, name, self.endpoint)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.kill()
+        self.proc.wait(10)
+
+
+def _client(work: Path, endpoint: str, identity: str, mtls: bool = False, password: str | None = None) -> BusConfig:
+    """A role's BusConfig with the shipped client file of ``identity``, its password filled in as a user would."""
+    name = f"client-{identity}{'-mtls' if mtls else ''}.json5"
+    text = (ZENOH_DIR / name).read_text()
+    assert PASSWORD_PLACEHOLDER in text
+    filled = work / f"filled-{free_port()}-{name}"
+    filled.write_text(text.replace(PASSWORD_PLACEHOLDER, password or _password(identity)))
+    return BusConfig(connect=endpoint, config_file=str(filled))
+
+
+def _wait(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return pred()
+
+
+def _versions_heard(bus: Bus, out: list) -> None:
+    bus.subscribe(keys.weights(RUN), "Weights", lambda _k, m: out.append(m.version))
+
+
+def test_an_actor_cannot_publish_weights_and_only_the_coordinator_stops_a_run(in_workdir):
+    work = in_workdir
+    with _Router(work, "router-acl.json5") as router:
+        heard, stops, rollouts = [], [], []
+        with Bus(_client(work, router.endpoint, "actor"), RUN, "actor", 0) as forger, \
+                Bus(_client(work, router.endpoint, "actor"), RUN, "actor", 1) as victim, \
+                Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0) as learner, \
+                Bus(_client(work, router.endpoint, "coordinator"), RUN, "launcher", 0) as coordinator:
+            _versions_heard(victim, heard)  # where forged weights would land: another actor's weights subscription
+            victim.subscribe(keys.control(RUN), "Control", lambda _k, m: stops.append(m.reason))
+            learner.subscribe(keys.rollouts(RUN), "Rollout", lambda _k, m: rollouts.append(m.actor_id))
+            time.sleep(0.5)
+            forged = wire.encode(wire.Weights(version=666))
+            forger.publisher(keys.weights(RUN)).put(forged)
+            forger.session.put(f"{keys.run_prefix(RUN)}/*", forged)  # a wildcard put passes the router: dropped there
+            learner.publisher(keys.control(RUN)).put(wire.encode(wire.Control(reason="learner")))
+            forger.publisher(keys.rollout(RUN, 0)).put(wire.encode(wire.Rollout(actor_id=0)))  # its own part
+            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=1)))  # the positive control
+            coordinator.publisher(keys.control(RUN)).put(wire.encode(wire.Control(reason="coordinator")))
+            assert _wait(lambda: heard and stops and rollouts)
+            time.sleep(0.5)
+            assert victim.drops.counts["wildcard_key"] == 2  # on its weights and its control subscription
+    assert heard == [1]  # the learner's weights, never the actor's
+    assert stops == ["coordinator"] and rollouts == [0]
+
+
+def test_a_monitor_reads_everything_and_reaches_nobody(in_workdir):
+    work = in_workdir
+    with _Router(work, "router-acl.json5") as router:
+        seen, heard, tokens = [], [], []
+        with Bus(_client(work, router.endpoint, "recorder"), RUN, "recorder", 0) as recorder, \
+                Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0) as learner:
+            recorder.subscribe_raw(keys.everything(RUN), lambda s: heard.append(str(s.key_expr)))
+            recorder.watch_alive(keys.all_alive(RUN), lambda k, alive: alive and tokens.append(k))
+            with Bus(_client(work, router.endpoint, "monitor"), RUN, "monitor", 0, token=False) as monitor:
+                _versions_heard(monitor, seen)
+                time.sleep(0.5)
+                monitor.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=666)))
+                monitor.publisher(keys.rollout(RUN, 0)).put(wire.encode(wire.Rollout(actor_id=0)))
+                monitor.publisher(keys.control(RUN)).put(wire.encode(wire.Control(reason="monitor")))
+                held = monitor.session.liveliness().declare_token(keys.alive(RUN, "learner", 9))
+                learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=1)))
+                assert _wait(lambda: 1 in seen and heard)
+                time.sleep(0.5)
+                held.undeclare()
+    assert seen == [666, 1]  # the run's data, and its own put back from its own session only
+    assert heard == [keys.weights(RUN)]  # only the learner's put: nothing the monitor sent
+    assert keys.alive(RUN, "learner", 9) not in tokens and keys.alive(RUN, "learner", 0) in tokens
+
+
+def test_tls_with_a_wrong_password_cannot_join_and_the_right_one_can(in_workdir):
+    work = in_workdir
+    with _Router(work, "router-tls.json5", "tls") as router:
+        with pytest.raises(BusError, match=f"could not reach the lanebus router at {router.endpoint}.*wrong user or "
+                                           "password"):
+            Bus(_client(work, router.endpoint, "actor", password="not-the-password"), RUN, "actor", 0)
+        with pytest.raises(BusError):  # plain TCP to a TLS listener: no session either
+            Bus(BusConfig(connect=router.endpoint.replace("tls/", "tcp/"), auth=False), RUN, "actor", 1)
+        seen = []
+        with Bus(_client(work, router.endpoint, "monitor"), RUN, "monitor", 0, token=False) as monitor, \
+                Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0) as learner:
+            _versions_heard(monitor, seen)
+            time.sleep(0.3)
+            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=2)))
+            assert _wait(lambda: seen == [2])
+
+
+def test_mutual_tls_refuses_a_client_without_a_certificate(in_workdir):
+    work = in_workdir
+    with _Router(work, "router-mtls.json5", "tls") as router:
+        with pytest.raises(BusError, match="missing or untrusted certificate"):  # the right password, no certificate
+            Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0)
+        seen = []
+        with Bus(_client(work, router.endpoint, "monitor", mtls=True), RUN, "monitor", 0, token=False) as monitor, \
+                Bus(_client(work, router.endpoint, "learner", mtls=True), RUN, "learner", 0) as learner:
+            _versions_heard(monitor, seen)
+            time.sleep(0.3)
+            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=3)))
+            assert _wait(lambda: seen == [3])
+
+
+def test_the_plain_router_config_admits_anyone(in_workdir):
+    work = in_workdir
+    with _Router(work, "router-plain.json5") as router:
+        seen = []
+        cfg = BusConfig(connect=router.endpoint, auth=False)
+        with Bus(cfg, RUN, "monitor", 0, token=False) as monitor, Bus(cfg, RUN, "learner", 0) as learner:
+            _versions_heard(monitor, seen)
+            time.sleep(0.3)
+            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=4)))
+            assert _wait(lambda: seen == [4])
