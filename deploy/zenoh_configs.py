@@ -4,22 +4,23 @@ Routers (``lanebus router --bus.config-file FILE --bus.listen ENDPOINT``): plain
 control, TLS with both, mutual TLS with both. Clients (``--bus.config-file`` of any role or tool), one per
 identity: user/password (and the CA for ``tls/`` endpoints), and a mutual-TLS variant with a client
 certificate. Paths are relative to the directory the process starts in (``secrets/...``; the container image
-and the manifests start there). A test checks that the files in deploy/zenoh/ equal :func:`config_files`.
+and the manifests start there). The same files go into the Kubernetes ConfigMap deploy/k8s/zenoh-configmap.yaml.
+A test checks that the shipped files equal :func:`config_files` and :func:`configmap`.
 
-    python -m deploy.zenoh_configs          # rewrite deploy/zenoh/ after changing common/access.py
+    python -m deploy.zenoh_configs          # rewrite deploy/zenoh/ and the ConfigMap after changing common/access.py
 """
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from common.access import DEPLOY_IDENTITIES, access_control
 
-__all__ = ["ZENOH_DIR", "PASSWORD_PLACEHOLDER", "config_files", "write"]
+__all__ = ["ZENOH_DIR", "CONFIGMAP", "PASSWORD_PLACEHOLDER", "config_files", "configmap", "write"]
 
 ZENOH_DIR = Path(__file__).parent / "zenoh"
+CONFIGMAP = Path(__file__).parent / "k8s" / "zenoh-configmap.yaml"
 PASSWORD_PLACEHOLDER = "FILL-IN-PASSWORD"
 PORT = 7447
 SECRETS = {"users": "secrets/users.txt", "ca": "secrets/ca.pem", "router_cert": "secrets/router.pem",
@@ -92,15 +93,28 @@ def config_files() -> dict[str, str]:
     return files
 
 
-def write(folder: Path = ZENOH_DIR) -> list[Path]:
+def configmap() -> str:
+    """The Kubernetes ConfigMap ``lanebus-zenoh`` holding every file of :func:`config_files` (mounted at
+    /etc/lanebus/zenoh by the manifests in deploy/k8s/)."""
+    lines = ["# The Zenoh configs of deploy/zenoh/ for the manifests here (mounted at /etc/lanebus/zenoh).",
+             _GENERATED.replace("//", "#", 1), "apiVersion: v1", "kind: ConfigMap", "metadata:",
+             "  name: lanebus-zenoh", "  labels:", "    app.kubernetes.io/name: lanebus", "data:"]
+    for name, text in config_files().items():
+        lines.append(f"  {name}: |")
+        lines += [f"    {line}" if line else "" for line in text.splitlines()]
+    return "\n".join(lines) + "\n"
+
+
+def write(folder: Path = ZENOH_DIR, configmap_path: Path = CONFIGMAP) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for name, text in config_files().items():
         (folder / name).write_text(text)
         written.append(folder / name)
-    return written
+    configmap_path.write_text(configmap())
+    return written + [configmap_path]
 
 
 if __name__ == "__main__":
-    for path in write(Path(sys.argv[1]) if len(sys.argv) > 1 else ZENOH_DIR):
+    for path in write():
         print(path)
