@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from common import keys
 
-__all__ = ["IDENTITIES", "DEPLOY_IDENTITIES", "PUTS", "SERVES", "TOKENS", "access_control"]
+__all__ = ["DEPLOY_IDENTITIES", "IDENTITIES", "PUTS", "SERVES", "TOKENS", "access_control"]
 
 # every identity lanebus knows; DEPLOY_IDENTITIES are the ones the shipped router configs admit
 IDENTITIES = ("coordinator", "learner", "actor", "recorder", "monitor", "replay")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from common.access import DEPLOY_IDENTITIES, access_control
 
-__all__ = ["ZENOH_DIR", "CONFIGMAP", "PASSWORD_PLACEHOLDER", "config_files", "configmap", "write"]
+__all__ = ["CONFIGMAP", "PASSWORD_PLACEHOLDER", "ZENOH_DIR", "config_files", "configmap", "write"]
 
 ZENOH_DIR = Path(__file__).parent / "zenoh"
 CONFIGMAP = Path(__file__).parent / "k8s" / "zenoh-configmap.yaml"
@@ -56,14 +56,14 @@ _ROUTERS = {
     "router-plain.json5": (("tcp", False, False, False),
                            "a router that admits anyone who reaches it: loopback or a trusted network only."),
     "router-acl.json5": (("tcp", True, False, False),
-                         "user/password (secrets/users.txt, one `user:password` line per identity) and access\n"
-                         "// control per identity; plain TCP: for several users on one network you trust not to sniff."),
+                         ("user/password (secrets/users.txt, one `user:password` line per identity) and access\n"
+                          "// control per identity; plain TCP: for several users on one network you trust not to sniff.")),
     "router-tls.json5": (("tls", True, True, False),
-                         "TLS (secrets/router.pem for the router's address, secrets/router.key), user/password and\n"
-                         "// access control: across networks you do not trust."),
+                         ("TLS (secrets/router.pem for the router's address, secrets/router.key), user/password and\n"
+                          "// access control: across networks you do not trust.")),
     "router-mtls.json5": (("tls", True, True, True),
-                          "mutual TLS: only clients with a certificate signed by secrets/ca.pem may connect; also\n"
-                          "// user/password and access control: where every host must be known."),
+                          ("mutual TLS: only clients with a certificate signed by secrets/ca.pem may connect; also\n"
+                           "// user/password and access control: where every host must be known.")),
 }
 
 

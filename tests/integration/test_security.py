@@ -12,12 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 
 from common import keys, wire
 from common.access import DEPLOY_IDENTITIES
 from common.bus import Bus, BusError
 from common.config import BusConfig
-from conftest import free_port
 from deploy.zenoh_configs import PASSWORD_PLACEHOLDER, ZENOH_DIR
 
 RUN = "secure"

@@ -123,7 +123,7 @@ def test_kubernetes_selectors_select_and_every_reference_exists():
                 assert volume["persistentVolumeClaim"]["claimName"] in claims
         (container,) = spec["containers"]
         env = {e["name"]: run[e["valueFrom"]["configMapKeyRef"]["key"]] for e in container.get("env", [])}
-        args = [re.sub(r"\$\((\w+)\)", lambda m: env[m.group(1)], a) for a in container["args"]]
+        args = [re.sub(r"\$\((\w+)\)", lambda m, env=env: env[m.group(1)], a) for a in container["args"]]
         _check_command(args)
         config = args[args.index("--bus.config-file") + 1]
         if args[0] == "router":
