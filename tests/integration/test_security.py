@@ -204,3 +204,26 @@ def test_the_plain_router_config_admits_anyone(in_workdir):
             time.sleep(0.3)
             learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=4)))
             assert _wait(lambda: seen == [4])
+
+
+def test_only_the_coordinator_hands_out_the_config_and_actor_ids(in_workdir):
+    """An actor that declares the `join` or `config` queryable (to hand out taken ids, or a config of its own)
+    is never asked: queries reach only the coordinator's."""
+    work = in_workdir
+    with _Router(work, "router-acl.json5") as router:
+        with Bus(_client(work, router.endpoint, "actor"), RUN, "actor", 0) as actor, \
+                Bus(_client(work, router.endpoint, "monitor"), RUN, "monitor", 0, token=False) as monitor:
+            queryables = [actor.session.declare_queryable(key, lambda q, key=key: q.reply(key, b'{"forged": 1}'))
+                          for key in (keys.join(RUN), keys.config(RUN))]
+            time.sleep(0.3)
+
+            def answers(key: str) -> list[bytes]:
+                return [r.ok.payload.to_bytes() for r in monitor.session.get(key, timeout=1.0) if r.ok is not None]
+
+            assert answers(keys.join(RUN)) == [] and answers(keys.config(RUN)) == []
+            with Bus(_client(work, router.endpoint, "coordinator"), RUN, "launcher", 0) as coordinator:
+                coordinator.session.declare_queryable(keys.join(RUN), lambda q: q.reply(keys.join(RUN), b'{"id": 0}'))
+                time.sleep(0.3)
+                assert answers(keys.join(RUN)) == [b'{"id": 0}']
+            for q in queryables:
+                q.undeclare()
