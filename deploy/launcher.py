@@ -34,6 +34,7 @@ from common.config import DEFAULT_ENDPOINT, BusConfig, RunConfig, auto_actor_cou
 from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 from common.options import dumps_json
 from common.run_folder import RunFolder
+from deploy.zenoh_configs import role_config_file
 
 __all__ = ["train", "RunFailed", "format_eval", "format_summary"]
 
@@ -268,6 +269,12 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
         # each role presents its own identity, so the router lets it say only its part (common/access.py)
         identity = {"record": "recorder"}.get(role, role)
         env = {**os.environ, ROLE_CREDENTIALS_ENV: str(creds.file(identity))} if creds is not None else None
+        own = role_config_file(cfg.bus.config_file, identity) if cfg.bus.config_file else ""
+        if own != cfg.bus.config_file:  # its own identity's client file, beside the coordinator's
+            if not Path(own).is_file():
+                raise RunFailed(f"--bus.config-file {cfg.bus.config_file}: the {identity} this run starts presents "
+                                f"its own identity's file, {own}, which is not there (deploy/README.md)")
+            extra = ["--bus.config-file", own, *extra]
         r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name), env)
         roles.append(r)
         return r

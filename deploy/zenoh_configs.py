@@ -13,11 +13,12 @@ A test checks that the shipped files equal :func:`config_files` and :func:`confi
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from common.access import DEPLOY_IDENTITIES, access_control
 
-__all__ = ["CONFIGMAP", "PASSWORD_PLACEHOLDER", "ZENOH_DIR", "config_files", "configmap", "write"]
+__all__ = ["CONFIGMAP", "PASSWORD_PLACEHOLDER", "ZENOH_DIR", "config_files", "configmap", "role_config_file", "write"]
 
 ZENOH_DIR = Path(__file__).parent / "zenoh"
 CONFIGMAP = Path(__file__).parent / "k8s" / "zenoh-configmap.yaml"
@@ -91,6 +92,21 @@ def config_files() -> dict[str, str]:
                     f"//   lanebus ... --bus.connect tls/ROUTER:{PORT} --bus.config-file {name}\n{_GENERATED}\n")
             files[name] = head + json.dumps(_client(identity, mtls), indent=2) + "\n"
     return files
+
+
+def role_config_file(config_file: str, identity: str) -> str:
+    """The client config a role that `lanebus train` starts presents, given the coordinator's: its own
+    identity's file beside it (``client-learner.json5`` beside ``client-coordinator.json5``, ``-mtls`` kept), so
+    the router lets each process say only its part; for any other file name, that same file.
+
+    >>> role_config_file("secrets/client-coordinator-mtls.json5", "learner")
+    'secrets/client-learner-mtls.json5'
+    """
+    path = Path(config_file)
+    match = re.fullmatch(r"client-coordinator(-mtls)?\.json5", path.name)
+    if match is None:
+        return config_file
+    return str(path.with_name(f"client-{identity}{match.group(1) or ''}.json5"))
 
 
 def configmap() -> str:

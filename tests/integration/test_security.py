@@ -5,6 +5,7 @@ Certificates are made here with openssl (a CA, the router's for 127.0.0.1/localh
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -227,3 +228,53 @@ def test_only_the_coordinator_hands_out_the_config_and_actor_ids(in_workdir):
                 assert answers(keys.join(RUN)) == [b'{"id": 0}']
             for q in queryables:
                 q.undeclare()
+
+
+def _fill_secrets(work: Path, identities=DEPLOY_IDENTITIES) -> None:
+    """secrets/client-<identity>.json5 for ``identities``, as a user fills them in (their passwords)."""
+    for identity in identities:
+        text = (ZENOH_DIR / f"client-{identity}.json5").read_text()
+        (work / "secrets" / f"client-{identity}.json5").write_text(text.replace(PASSWORD_PLACEHOLDER,
+                                                                                 _password(identity)))
+
+
+def test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identity(in_workdir, tmp_path):
+    """`lanebus train` as a client of `lanebus router` with router-acl.json5: the coordinator presents
+    client-coordinator.json5 and starts every role with its own identity's file beside it, and nothing the
+    run needs is denied (rollouts in, weights out, STOP, the archive)."""
+    work = in_workdir
+    _fill_secrets(work)
+    with _Router(work, "router-acl.json5") as router:
+        res = subprocess.run(
+            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
+             "--dqn.hidden", "16", "--dqn.weights-every", "25", "--eval.episodes", "2", "--eval.select-every", "0",
+             "--run", "acl", "--out", str(tmp_path), "--bus.connect", router.endpoint,
+             "--bus.config-file", "secrets/client-coordinator.json5", "--quiet"],
+            cwd=work, capture_output=True, text=True, timeout=400)
+    assert res.returncode == 0, res.stderr[-3000:]
+    (run_dir,) = tmp_path.glob("acl-*")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    learner = summary["learner"]
+    assert learner["learner/env_steps"] >= 1500 and learner["ingest/rollouts/0"] > 0
+    assert learner["policy/version"] >= 2 and summary["archive_check"]["complete"]
+    assert summary["rejected"] == {} or all(not v for v in summary["rejected"].values())
+    counts = json.loads((run_dir / "recorder_summary.json").read_text())["counts"]
+    assert counts.get("lanebus/acl/weights", 0) >= 2 and counts.get("lanebus/acl/control", 0) >= 1  # through the router
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["bus"]["config_file"] == "secrets/client-coordinator.json5"
+
+
+def test_a_role_without_its_own_identity_file_is_named(in_workdir, tmp_path):
+    work = in_workdir
+    lonely = work / "lonely"
+    lonely.mkdir(exist_ok=True)
+    (lonely / "client-coordinator.json5").write_text((ZENOH_DIR / "client-coordinator.json5").read_text().replace(
+        PASSWORD_PLACEHOLDER, _password("coordinator")))
+    with _Router(work, "router-acl.json5") as router:
+        res = subprocess.run(
+            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "500", "--actors", "1",
+             "--run", "lonely", "--out", str(tmp_path), "--bus.connect", router.endpoint,
+             "--bus.config-file", "lonely/client-coordinator.json5", "--quiet"],
+            cwd=work, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0
+    assert "lonely/client-recorder.json5, which is not there" in res.stderr and "Traceback" not in res.stderr
