@@ -250,7 +250,7 @@ def test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identi
              "--dqn.hidden", "16", "--dqn.weights-every", "25", "--eval.episodes", "2", "--eval.select-every", "0",
              "--run", "acl", "--out", str(tmp_path), "--bus.connect", router.endpoint,
              "--bus.config-file", "secrets/client-coordinator.json5", "--quiet"],
-            cwd=work, capture_output=True, text=True, timeout=400)
+            cwd=work, capture_output=True, text=True, timeout=400, check=False)
     assert res.returncode == 0, res.stderr[-3000:]
     (run_dir,) = tmp_path.glob("acl-*")
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -275,6 +275,6 @@ def test_a_role_without_its_own_identity_file_is_named(in_workdir, tmp_path):
             [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "500", "--actors", "1",
              "--run", "lonely", "--out", str(tmp_path), "--bus.connect", router.endpoint,
              "--bus.config-file", "lonely/client-coordinator.json5", "--quiet"],
-            cwd=work, capture_output=True, text=True, timeout=120)
+            cwd=work, capture_output=True, text=True, timeout=120, check=False)
     assert res.returncode != 0
     assert "lonely/client-recorder.json5, which is not there" in res.stderr and "Traceback" not in res.stderr
