@@ -15,7 +15,9 @@ accident); what no rule names is allowed:
 
 ``replay`` exists only in a local run's per-run credentials (common/credentials.py); the shipped deploy
 configs (deploy/zenoh/, made by deploy/zenoh_configs.py) have the other five. The coordinator of a local
-run is the router itself, whose own messages no rule applies to.
+run is the router itself, whose own messages no rule applies to. Zenoh applies a rule when the rule's key
+expression includes the message's, so a put on a wildcard expression (``lanebus/r/*``) escapes every deny
+rule; common/bus.py drops such samples at every subscriber.
 
     acl = access_control({"learner": "lanebus-r-learner", "actor": "lanebus-r-actor"}, run="r")
     conf.insert_json5("access_control", json.dumps(acl))
