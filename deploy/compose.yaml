@@ -1,9 +1,9 @@
 # lanebus on one Docker host: a Zenoh router, the coordinator (learner), a recorder and N actors.
 #   docker compose -f deploy/compose.yaml up --build --scale actor=4
 # The run's name is LANEBUS_RUN (default "compose"); the learner accepts actor ids 0..LANEBUS_ACTOR_IDS-1, and
-# every actor is handed a free one by the coordinator, so `--scale actor=N` needs nothing else. Run folders and
-# the archive land on the named volumes `runs` and `archive`. The router admits anyone on the compose network
-# (plain config); deploy/README.md says how to switch to user/password and access control.
+# every actor is handed a free one by the coordinator, so `--scale actor=N` needs nothing else. The run folder
+# and the archive (runs/<run>/archive.mcap) land on the named volume `runs`. The router admits anyone on the
+# compose network (plain config); deploy/README.md says how to switch to user/password and access control.
 x-lanebus: &lanebus
   image: lanebus:latest
   build:
@@ -31,9 +31,9 @@ services:
   recorder:
     <<: *lanebus
     command: ["record", "--bus.connect", "tcp/router:7447", "--run", "${LANEBUS_RUN:-compose}",
-              "--archive", "/archive/${LANEBUS_RUN:-compose}/archive.mcap"]
+              "--archive", "/runs/${LANEBUS_RUN:-compose}/archive.mcap"]
     volumes:
-      - archive:/archive
+      - runs:/runs
     depends_on:
       - router
 
@@ -45,4 +45,3 @@ services:
 
 volumes:
   runs: {}
-  archive: {}
