@@ -168,12 +168,13 @@ class Bus:
         self._declared.append(self.session.declare_subscriber(key, callback))
 
     def serve(self, key: str, reply: Callable[[], object | None]) -> None:
-        """Answer queries on ``key`` with ``reply()`` (a message, or None for no answer yet)."""
+        """Answer queries on ``key`` with ``reply()``: a message, bytes sent as they are (the coordinator's
+        JSON replies), or None for no answer yet."""
 
         def on_query(query: zenoh.Query) -> None:
             msg = reply()
             if msg is not None:
-                query.reply(key, encode(msg))
+                query.reply(key, msg if isinstance(msg, bytes) else encode(msg))
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
@@ -187,6 +188,13 @@ class Bus:
                 return decode(type_name, sample.payload.to_bytes())
             except WireError as exc:
                 self.drops.drop(exc.kind, key, str(exc))
+        return None
+
+    def query_bytes(self, key: str, timeout: float = 1.0) -> bytes | None:
+        """The payload of the first reply to a query on ``key``, or None (no queryable, or none answered)."""
+        for answer in self.session.get(key, timeout=timeout):
+            if answer.ok is not None:
+                return answer.ok.payload.to_bytes()
         return None
 
     def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> None:

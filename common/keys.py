@@ -17,7 +17,7 @@ __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name", "FAMILIES", "family", "with_run", "every_run", "every_run_alive", "run_of",
-    "metrics_source",
+    "metrics_source", "run_config", "join",
 ]
 
 ROOT = "lanebus"
@@ -112,6 +112,18 @@ def control(run: str) -> str:
 def status(run: str) -> str:
     """The learner's FINISHED (a Control): on its own key, since only the launcher may publish on control."""
     return f"{run_prefix(run)}/status"
+
+
+def run_config(run: str) -> str:
+    """The coordinator's queryable (``lanebus train``): the reply is the run's config.json, as JSON text.
+    Roles started by hand on any host fetch their config here; only the coordinator declares it."""
+    return f"{run_prefix(run)}/config"
+
+
+def join(run: str) -> str:
+    """The coordinator's queryable that hands out a free actor id: the reply is JSON, ``{"actor_id": K}``
+    or ``{"refused": "why"}`` when every id the run accepts is taken."""
+    return f"{run_prefix(run)}/join"
 
 
 def generation(run: str) -> str:

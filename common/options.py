@@ -157,11 +157,17 @@ def _walk(cls, prefix=""):
             yield f"{prefix}{f.name}", f, hint
 
 
-def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None) -> None:
-    """One flag per leaf field of ``cls``, with its help, type and choices; default: unset."""
+def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None, prefix: str = "cfg:",
+                  only: typing.Collection[str] | None = None) -> None:
+    """One flag per leaf field of ``cls``, with its help, type and choices; default: unset.
+
+    ``prefix`` tells this config's flags apart from another's on the same parser (read them back with
+    :func:`overrides_from_args` and the same prefix); ``only``: just these fields."""
     defaults = defaults if defaults is not None else cls()
     groups: dict[str, argparse._ArgumentGroup] = {}
     for path, f, hint in _walk(cls):
+        if only is not None and path not in only:
+            continue
         section = path.rpartition(".")[0]
         group = groups.setdefault(section, parser.add_argument_group(section or "run") if section else parser)
         value = defaults
@@ -171,7 +177,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None) -> None:
         names = [flag_name(path)]
         if f.metadata.get("flag"):
             names.insert(0, f.metadata["flag"])
-        kwargs: dict[str, Any] = dict(dest="cfg:" + path, default=argparse.SUPPRESS,
+        kwargs: dict[str, Any] = dict(dest=prefix + path, default=argparse.SUPPRESS,
                                       help=f"{f.metadata.get('help', '')} (default: {shown}"
                                            + (f"; {f.metadata['range']})" if f.metadata.get("range") else ")"))
         if f.metadata.get("choices"):
@@ -186,14 +192,14 @@ def add_arguments(parser: argparse.ArgumentParser, cls, defaults=None) -> None:
         group.add_argument(*names, **kwargs)
 
 
-def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """The nested dict of config flags the user actually gave."""
+def overrides_from_args(args: argparse.Namespace, prefix: str = "cfg:") -> dict[str, Any]:
+    """The nested dict of config flags the user actually gave (those added with ``prefix``)."""
     out: dict[str, Any] = {}
     for dest, value in vars(args).items():
-        if not dest.startswith("cfg:"):
+        if not dest.startswith(prefix):
             continue
         node = out
-        *parents, leaf = dest[4:].split(".")
+        *parents, leaf = dest[len(prefix):].split(".")
         for p in parents:
             node = node.setdefault(p, {})
         node[leaf] = value

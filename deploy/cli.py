@@ -15,16 +15,19 @@ import signal
 import sys
 from pathlib import Path
 
-from common.config import RunConfig
+from common.config import BusConfig, HostConfig, RunConfig
 from common.options import ConfigError, add_arguments, from_dict, load_toml, merge, overrides_from_args
 
 __all__ = ["main", "build_parser", "resolve_config"]
 
 ROLES = {
-    "train": "a whole local run: router, recorder, learner and actors as processes, then evaluation",
-    "actor": "one actor process: drives an env and publishes rollouts (started by train)",
+    "train": "a run and its coordinator: router (or --bus.connect), recorder, learner and actors as processes "
+             "(--roles: only some here, the others started by hand on any host), then evaluation",
+    "actor": "one actor process: drives an env and publishes rollouts (started by train, or by hand on any "
+             "host: --bus.connect ROUTER --run NAME)",
     "learner": "the learner process: trains on rollouts and broadcasts weights (started by train)",
-    "record": "the recorder process: archives every message of a run to MCAP (started by train)",
+    "record": "the recorder process: archives every message of a run to MCAP (started by train, or by hand: "
+              "--bus.connect ROUTER --run NAME --archive PATH)",
     "router": "a Zenoh router on its own (--bus.listen, --bus.config-file), up across runs: `train --bus.connect` "
               "and roles started by hand on any host use it",
     "inspect": "print an MCAP archive's channels (counts, rates, sizes, sequence gaps), policy versions, run "
@@ -45,9 +48,24 @@ ROLES = {
 }
 
 
-def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE", help="a TOML (or JSON) file of config values; flags override it")
+JOINING_ROLES = ("actor", "learner", "record")  # without --config they fetch it from the run's coordinator
+HOST_OPTIONS = {"train": {"cores", "roles", "wait_s"}, "collect": {"cores"}, **{r: {"cores", "wait_s"} for r in JOINING_ROLES}}
+
+
+def _config_args(p: argparse.ArgumentParser, role: str) -> None:
+    config_help = "a TOML (or JSON) file of config values; flags override it"
+    if role in JOINING_ROLES:
+        config_help += (" (without it: the config of run --run, fetched from its coordinator, `lanebus train`, "
+                        "through --bus.connect; its bus options are this command's own)")
+    p.add_argument("--config", metavar="FILE", help=config_help)
     add_arguments(p, RunConfig)
+    if role in HOST_OPTIONS:
+        add_arguments(p, HostConfig, prefix="host:", only=HOST_OPTIONS[role])
+
+
+def host_config(args: argparse.Namespace) -> HostConfig:
+    """This process's --cores, --roles and --wait-s (ConfigError naming a bad one)."""
+    return from_dict(HostConfig, overrides_from_args(args, prefix="host:"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -135,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("fixed", nargs="?", help="where to write the finished copy (default: BROKEN with "
                                                     ".recovered.mcap in place of .mcap)")
             continue
-        _config_args(p)
+        _config_args(p, name)
         if name == "train":
             p.add_argument("--quiet", action="store_true", help="no progress bars or summary table")
             p.add_argument("--resume", metavar="RUN_DIR",
@@ -143,7 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "e.g. a larger --steps), its learner from resume.safetensors, its archive into "
                                 "the next piece, new actors")
         elif name == "actor":
-            p.add_argument("--id", type=int, required=True, help="this actor's id, 0..actors-1")
+            p.add_argument("--id", type=int, default=None,
+                           help="this actor's id, 0..actor-ids-1 (default: a free one, handed out by the run's "
+                                "coordinator, so identical commands on many hosts each get their own)")
         elif name == "learner":
             p.add_argument("--run-dir", required=True, help="folder for the checkpoint and the summary")
             p.add_argument("--resume", action="store_true",
@@ -181,10 +201,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class JoinFailed(RuntimeError):
+    """No coordinator answered for the run, or it had no actor id left (exit code 1)."""
+
+
+def join_coordinator(args: argparse.Namespace, host: HostConfig) -> None:
+    """actor, learner, record: without --config, the run's config from its coordinator (``args.fetched``); an
+    actor without --id also gets a free id from it. JoinFailed if that fails."""
+    from deploy.coordinator import JoinRefused, NoCoordinator, join_run
+
+    wants_id = args.role == "actor" and args.id is None
+    if args.config and not wants_id:
+        return
+    overrides = overrides_from_args(args)
+    bus, run = from_dict(BusConfig, overrides.get("bus", {})), overrides.get("run", RunConfig().run)
+    try:
+        data, ident = join_run(bus, run, host.wait_s, actor=wants_id, who=f"lanebus {args.role}")
+    except (NoCoordinator, JoinRefused) as exc:
+        raise JoinFailed(str(exc)) from None
+    if not args.config:
+        data.pop("bus", None)  # how this host reaches the router is its own: its flags and defaults
+        args.fetched = data
+    if ident is not None:
+        args.id = ident
+    print(f"lanebus {args.role}: joined run {run} at {bus.connect}"
+          + (f" as actor {args.id}" if args.role == "actor" else "")
+          + ("" if args.config else " (config from its coordinator)"), file=sys.stderr, flush=True)
+
+
 def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """Defaults < the --config file (for eval: else the checkpoint's own config) < flags."""
+    """Defaults < the --config file (for eval: else the checkpoint's own config; for a role that joined a run:
+    the coordinator's) < flags."""
     data: dict = {}
-    if not args.config and getattr(args, "resume", None) and isinstance(args.resume, str):
+    if not args.config and getattr(args, "fetched", None) is not None:
+        data = args.fetched
+    elif not args.config and getattr(args, "resume", None) and isinstance(args.resume, str):
         config = Path(args.resume) / "config.json"
         if not config.is_file():
             raise FileNotFoundError(f"--resume {args.resume}: no config.json there; is it a lanebus run folder?")
@@ -273,6 +324,13 @@ def main(argv: list[str] | None = None) -> int:
             kept, size = recover(broken, fixed)
             print(f"recovered {kept} messages from {broken} ({size / 1e6:.2f} MB) into {fixed}")
             return 0
+        host = host_config(args) if args.role in HOST_OPTIONS else HostConfig()
+        if host.cores and args.role in JOINING_ROLES:
+            from deploy.placement import pin
+
+            pin(host.core_list)  # first: every thread started from here on (Zenoh's, torch's) inherits it
+        if args.role in JOINING_ROLES:
+            join_coordinator(args, host)
         cfg = resolve_config(args) if args.role != "replay" else _replay_config(args)
         if args.role in ("train", "collect"):
             from common.config import check_actor_count
@@ -292,16 +350,19 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--video {args.video!r}: the file name must end in .gif")
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         parser.exit(2, f"lanebus: error: {exc}\n")
+    except JoinFailed as exc:
+        print(f"lanebus {args.role}: error: {exc}", file=sys.stderr)
+        return 1
     _sigterm_as_interrupt()
     try:
         if args.role == "train":
             from deploy.launcher import train
 
-            train(cfg, quiet=args.quiet, resume=args.resume)
+            train(cfg, quiet=args.quiet, resume=args.resume, host=host)
         elif args.role == "collect":
             from deploy.launcher import train
 
-            train(cfg, quiet=args.quiet)
+            train(cfg, quiet=args.quiet, host=host)
         elif args.role == "actor" and cfg.collect.policy:  # `lanebus collect`: a fixed policy drives
             from actors.collect import CollectActor
 

@@ -1,12 +1,14 @@
-"""``lanebus train``: a whole local run, each role its own OS process, talking only over Zenoh.
+"""``lanebus train``: a run and its coordinator, each role its own OS process, talking only over Zenoh.
 
-The launcher embeds the run's Zenoh router (listening on ``bus.listen``),
-starts the recorder, then the learner, then the actors (waiting for each
-one's liveliness token), shows a progress bar from the learner's metrics,
-and when the learner reaches the budget stops everyone in order (actors,
-learner, recorder) and evaluates the checkpoint on fixed seeds.
+The launcher embeds the run's Zenoh router (listening on ``bus.listen``) or uses the one at
+``bus.connect``, serves the run's config and hands out actor ids (deploy/coordinator.py), starts
+the roles of ``--roles`` here (the recorder, then the learner, then the actors, waiting for each
+one's liveliness token; a recorder started elsewhere is waited for instead), shows a progress bar
+from the learner's metrics, and when the learner reaches the budget stops everyone in order
+(actors, wherever they run, then learner and recorder) and evaluates the checkpoint on fixed seeds.
 
     summary = train(RunConfig(steps=2000))
+    summary = train(RunConfig(steps=2000, actor_ids=4), host=HostConfig(roles="learner,recorder"))
     print(summary["run_dir"], summary["eval"])
 """
 
@@ -30,10 +32,13 @@ from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.algorithms import algorithm
 from common.bus import Bus
-from common.config import DEFAULT_ENDPOINT, BusConfig, RunConfig, auto_actor_count, check_actor_count
+from common.config import DEFAULT_ENDPOINT, BusConfig, HostConfig, RunConfig, auto_actor_count, check_actor_count
 from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 from common.options import dumps_json
 from common.run_folder import RunFolder
+from common.validation import accepted_actor_ids
+from deploy.coordinator import ActorIds, Coordinator
+from deploy.placement import CorePlan, default_actor_count, pin, plan_cores
 
 __all__ = ["train", "RunFailed", "format_eval", "format_summary"]
 
@@ -249,12 +254,41 @@ def resumable(run_dir: str | Path) -> RunFolder:
     return folder
 
 
-def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, resume: str | Path | None = None) -> dict:
+def _local_actors(cfg: RunConfig, host: HostConfig) -> tuple[RunConfig, int]:
+    """The run's actor count (written to config.json: the exploration schedule's share, a search run's
+    partition) and how many of them start here: --actors (0: one per core, or per core --cores leaves the
+    actors) with actors in --roles; else none here, and the run counts --actors, else --actor-ids."""
+    if "actors" in host.role_set:
+        n = cfg.actors or (default_actor_count(host.core_list) if host.core_list else auto_actor_count())
+        return dataclasses.replace(cfg, actors=n), n
+    return dataclasses.replace(cfg, actors=cfg.actors or cfg.actor_ids or auto_actor_count()), 0
+
+
+def _wait_gone(watch: _Watch, role: str, timeout: float) -> bool:
+    """Wait until no liveliness token of ``role`` is on the bus (remote ones included); False if one stayed."""
+    deadline = time.monotonic() + timeout
+    with watch.cond:
+        while any(r == role for r, _ in watch.alive):
+            if time.monotonic() > deadline:
+                return False
+            watch.cond.wait(0.1)
+    return True
+
+
+def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, resume: str | Path | None = None,
+          host: HostConfig | None = None) -> dict:
     """Run learner, actors and recorder to the step budget, then evaluate; returns the summary.
 
-    ``resume``: a run folder to continue (its learner from its resume state, its archive into new pieces)."""
-    cfg = dataclasses.replace(cfg, actors=auto_actor_count(cfg.actors), bus=roles_endpoint(cfg.bus))
-    check_actor_count(cfg)
+    ``resume``: a run folder to continue (its learner from its resume state, its archive into new pieces).
+    ``host``: the roles started here (the others join from any host through the coordinator) and their cores."""
+    host = host or HostConfig()
+    cfg, n_local = _local_actors(dataclasses.replace(cfg, bus=roles_endpoint(cfg.bus)), host)
+    local = host.role_set
+    if n_local:
+        check_actor_count(cfg)
+    cores: CorePlan | None = plan_cores(host.core_list, n_local) if host.core_list else None
+    if cores is not None:
+        pin(host.core_list)  # the launcher and its evaluation pool stay on the run's cores
     if resume is not None:
         resumable(resume)
         if algorithm(cfg.algo).search:
@@ -265,6 +299,10 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
     out = (lambda *a, **k: None) if quiet else (lambda *a, **k: print(*a, **k, flush=True))
 
     def start(name: str, role: str, extra: list[str]) -> _Role:
+        if cores is not None:  # every start of a role, restarts included, on the same cores
+            on = cores.learner if role == "learner" else cores.recorder if role == "record" else \
+                cores.actors[int(extra[extra.index("--id") + 1])]
+            extra = extra + ["--cores", ",".join(map(str, on))]
         env = {**os.environ, ROLE_CREDENTIALS_ENV: str(creds.role_file)} if creds is not None else None
         r = _Role(name, role_cmd + [role, "--config", str(folder.config)] + extra, folder.log(name), env)
         roles.append(r)
@@ -282,6 +320,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
             folder = RunFolder(Path(resume)) if resume is not None else RunFolder.create(cfg.out, cfg.run)
             run_dir = folder.root
             folder.config.write_text(dumps_json(cfg))
+            coordinator = Coordinator(bus, cfg.run, folder.config.read_bytes())  # roles by hand fetch it
             watch.checkpoint = folder.checkpoint
             collecting = bool(cfg.collect.policy)
             watch.budget = cfg.steps if collecting else None
@@ -290,24 +329,37 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
             bus.subscribe(keys.status(cfg.run), "Control", watch.on_control)
             control = bus.publisher(keys.control(cfg.run))
             where = f"the router at {cfg.bus.connect}" if external else f"router on {cfg.bus.listen}"
-            out(f"lanebus: run {cfg.run!r} in {run_dir}; {where}; {cfg.actors} actor(s)")
+            ids = accepted_actor_ids(cfg)
+            out(f"lanebus: run {cfg.run!r} in {run_dir}; {where}; {n_local} actor(s) here"
+                + (f", actor ids {n_local}..{ids - 1} for actors that join" if ids > n_local else ""))
+            if cores is not None:
+                out(f"lanebus: cores {host.cores}: {cores.note}")
+            joining = f"--bus.connect {cfg.bus.connect} --run {cfg.run}"
             try:
+                slots = []
                 recorder_args = ["--archive", str(folder.archive)]
-                recorder = start("recorder", "record", recorder_args)
-                _wait_alive(watch, [("recorder", 0)], roles, start_timeout)
+                if "recorder" in local:
+                    recorder = start("recorder", "record", recorder_args)
+                    slots.append(_Slot("recorder", "recorder", "record", recorder_args, recorder))
+                else:  # nothing may be published before someone archives it
+                    out(f"lanebus: waiting up to {host.wait_s:.0f} s for a recorder: lanebus record {joining} "
+                        "--archive PATH")
+                _wait_alive(watch, [("recorder", 0)], roles, start_timeout if "recorder" in local else host.wait_s)
                 learner_args = ["--run-dir", str(run_dir)]
                 learner = start("learner", "learner", learner_args + (["--resume"] if resume is not None else []))
+                slots.append(_Slot("learner", "learner", "learner", learner_args, learner, ("--resume",)))
                 _wait_alive(watch, [("learner", 0)], roles, start_timeout)
-                actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(cfg.actors)]
-                _wait_alive(watch, [("actor", i) for i in range(cfg.actors)], roles, start_timeout)
+                coordinator.open_join(ActorIds(first=n_local, limit=ids))
+                actors = [start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(n_local)]
+                _wait_alive(watch, [("actor", i) for i in range(n_local)], roles, start_timeout)
+                if ids > n_local:
+                    out(f"lanebus: actors join with: lanebus actor {joining} (any host; each gets a free id)")
                 t0 = time.monotonic()
                 search = algorithm(cfg.algo).search and not collecting  # a search learner has no resume state yet
                 supervisor = _Supervisor(
                     {"actor": cfg.actor_restarts, "learner": 0 if search else cfg.learner_restarts, "recorder": 3},
                     start, out, t0,
-                    [_Slot("recorder", "recorder", "record", recorder_args, recorder),
-                     _Slot("learner", "learner", "learner", learner_args, learner, ("--resume",))]
-                    + [_Slot(a.name, "actor", "actor", ["--id", str(i)], a) for i, a in enumerate(actors)])
+                    slots + [_Slot(a.name, "actor", "actor", ["--id", str(i)], a) for i, a in enumerate(actors)])
                 with tqdm(total=cfg.steps, unit="step", disable=quiet, dynamic_ncols=True,
                           desc="collect" if collecting else "train") as bar:
                     rebased = False
@@ -329,22 +381,27 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                     bar.n = cfg.steps
                     bar.refresh()
                 train_s = time.monotonic() - t0
-                learner, recorder = supervisor.role("learner"), supervisor.role("recorder")
+                learner = supervisor.role("learner")
+                here = [learner] + ([supervisor.role("recorder")] if "recorder" in local else [])
                 actors = [supervisor.role(a.name) for a in actors]
                 control.put(wire.encode(wire.Control(command=wire.Control.STOP, role="actor", wall_time=time.time(),
                                                      reason="budget reached")))  # actors first: the learner
                 for a in actors:                                                  # still counts what they sent
                     if not a.wait(30.0):
                         a.end()
+                if not _wait_gone(watch, "actor", 30.0):  # actors on other hosts: their tokens go when they end
+                    out("\nlanebus: an actor elsewhere did not leave within 30 s of STOP; stopping the run anyway")
                 stop = wire.encode(wire.Control(command=wire.Control.STOP, reason="run complete", wall_time=time.time()))
                 control.put(stop)
-                for r in (learner, recorder):  # STOP again every 5 s: a role restarted just now may not have heard it
+                for r in here:  # STOP again every 5 s: a role restarted just now may not have heard it
                     for _ in range(12):
                         if r.wait(5.0):
                             break
                         control.put(stop)
                     if r.proc.poll() is None or r.failed():
                         raise RunFailed(f"{r.name} did not stop cleanly\n{r.tail()}")
+                if "recorder" not in local and not _wait_gone(watch, "recorder", 60.0):
+                    out("\nlanebus: the recorder elsewhere did not finish within 60 s of STOP")
             except BaseException:
                 try:
                     control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
@@ -357,7 +414,7 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
             for r in roles:
                 r.end()
         learner_summary = json.loads(folder.learner_summary.read_text())
-        recorder_summary = json.loads(folder.recorder_summary.read_text())
+        recorder_summary = json.loads(folder.recorder_summary.read_text()) if "recorder" in local else None
         results = [] if collecting else evaluate_run(cfg, folder.checkpoint, progress=not quiet)
         summary = {"run_dir": str(run_dir), "train_seconds": train_s, "learner": learner_summary,
                    "eval": [r.as_dict() for r in results], "checkpoint": None if collecting else str(folder.checkpoint),
@@ -365,8 +422,10 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                                  "env_steps": learner_summary.get("learner/env_steps", 0),
                                  "episodes": learner_summary.get("learner/episodes", 0),
                                  "mean_return": learner_summary.get("charts/mean_return")} if collecting else None,
-                   "archive": str(folder.archive), "rejected": _rejected(learner_summary, watch.others, recorder_summary),
-                   "archive_check": _archive_check(cfg.run, learner_summary, recorder_summary),
+                   "archive": str(folder.archive) if recorder_summary is not None else None,
+                   "rejected": _rejected(learner_summary, watch.others, recorder_summary or {}),
+                   "archive_check": (_archive_check(cfg.run, learner_summary, recorder_summary)
+                                     if recorder_summary is not None else _remote_archive(watch.others)),
                    "ignored_finished": watch.ignored_finished, "roles": watch.others, "restarts": supervisor.restarts}
         folder.summary.write_text(json.dumps(summary, indent=2))
         out(format_summary(summary))
@@ -409,6 +468,14 @@ def _archive_check(run: str, learner: dict, recorder: dict) -> dict:
             "weights_skipped": sum(recorder.get("skipped", {}).values())}
 
 
+def _remote_archive(others: dict[str, dict]) -> dict:
+    """The archive check of a run whose recorder ran on another host: not done here; the recorder's last metrics."""
+    rec = others.get("recorder/0", {})
+    return {"complete": None, "remote": True, "messages": int(rec.get("recorder/messages", 0)),
+            "seq_gaps_total": int(rec.get("recorder/seq_gaps", 0)), "pieces": int(rec.get("recorder/pieces", 1)),
+            "weights_skipped": int(rec.get("recorder/weights_skipped", 0)), "missing": {}, "seq_gaps": {}}
+
+
 def format_summary(summary: dict) -> str:
     check = summary.get("archive_check", {})
     held = ("it holds every rollout the learner received" if check.get("complete")
@@ -417,9 +484,14 @@ def format_summary(summary: dict) -> str:
     lines = ([f"collected {c['env_steps']:.0f} env steps ({c['episodes']:.0f} episodes) of {c['policy']!r} in "
               f"{summary['train_seconds']:.0f} s"] if c else
              [format_eval(summary["eval"]),
-              f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}"]) + [
-             f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
-             f"lanebus inspect {summary['archive']})"]
+              f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}"])
+    if check.get("remote"):
+        lines.append(f"archive: written by the recorder on another host ({check['messages']} messages and "
+                     f"{check['seq_gaps_total']} sequence gaps by its last metrics); not checked here against "
+                     "the learner's counts: compare with its recorder_summary.json there")
+        return "\n".join(lines)
+    lines.append(f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
+                 f"lanebus inspect {summary['archive']})")
     if check.get("pieces", 1) > 1:  # split (--record.split-*) or restarted: common/archive_index.py reads it whole
         lines.append(f"archive in {check['pieces']} pieces, listed in "
                      f"{RunFolder(Path(summary['archive']).parent).archive_index}")
