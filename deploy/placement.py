@@ -53,5 +53,15 @@ def plan_cores(cores: tuple[int, ...], actors: int) -> CorePlan:
 
 
 def pin(cores: tuple[int, ...]) -> None:
-    """Run this process (and every thread it starts from now on) on ``cores`` only."""
+    """Run this process on ``cores`` only: every thread it has (imports start some: numpy's BLAS pool) and, by
+    inheritance, every thread it starts from now on."""
     os.sched_setaffinity(0, cores)
+    try:
+        threads = os.listdir("/proc/self/task")
+    except OSError:  # no /proc: the calling thread (and its future threads) only
+        return
+    for tid in threads:
+        try:
+            os.sched_setaffinity(int(tid), cores)
+        except OSError:  # the thread ended meanwhile
+            pass

@@ -1,0 +1,63 @@
+"""The coordinator's queryables through a real router: a role started by hand gets the run's config.json byte
+for byte and a free actor id, a full run refuses with its reason, and no coordinator is a clear error."""
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from common import keys
+from common.bus import Bus
+from conftest import free_port
+from deploy.coordinator import ActorIds, Coordinator, JoinRefused, NoCoordinator, join_run
+
+CONFIG = json.dumps({"run": "c1", "steps": 1234, "bus": {"connect": "tcp/10.9.9.9:7447"}}, indent=2).encode()
+
+
+def test_a_role_gets_the_config_and_ids_until_none_is_left(router):
+    with Bus(router, "c1", "launcher", 0) as bus:
+        coordinator = Coordinator(bus, "c1", CONFIG)
+        with Bus(router, "c1", "tool", 0, token=False) as tool:  # the reply is config.json as written
+            assert tool.query_bytes(keys.run_config("c1"), timeout=5) == CONFIG
+        data, ident = join_run(router, "c1", wait_s=10)
+        assert data == json.loads(CONFIG) and ident is None
+        coordinator.open_join(ActorIds(first=1, limit=3))
+        assert [join_run(router, "c1", wait_s=10, actor=True)[1] for _ in range(2)] == [1, 2]
+        with pytest.raises(JoinRefused, match=r"run 'c1' has no free actor id: ids 1..2 are all taken"):
+            join_run(router, "c1", wait_s=10, actor=True)
+
+
+def test_an_actor_asks_again_until_the_coordinator_hands_out_ids(router):
+    """The coordinator serves its config at once and ids only once its learner is up: an actor waits for them."""
+    with Bus(router, "c2", "launcher", 0) as bus:
+        coordinator = Coordinator(bus, "c2", CONFIG)
+        result = {}
+
+        asking = threading.Thread(target=lambda: result.update(id=join_run(router, "c2", wait_s=20, actor=True)[1]))
+        asking.start()
+        time.sleep(3)
+        assert asking.is_alive()  # still asking
+        coordinator.open_join(ActorIds(first=0, limit=1))
+        asking.join(20)
+        assert result == {"id": 0}
+
+
+def test_no_coordinator_is_a_clear_error_after_the_wait(router):
+    start = time.monotonic()
+    with pytest.raises(NoCoordinator, match=r"no coordinator for run nobody at tcp/127\.0\.0\.1:\d+ within 3 s: is "
+                                            r"`lanebus train --run nobody` running"):
+        join_run(router, "nobody", wait_s=3)
+    assert 2.5 < time.monotonic() - start < 15
+
+
+def test_lanebus_actor_without_a_coordinator_or_a_router_exits_with_one_line(router):
+    for where in (router.connect, f"tcp/127.0.0.1:{free_port()}"):  # a router with no run; no router at all
+        res = subprocess.run([sys.executable, "-m", "deploy.cli", "actor", "--bus.connect", where, "--run", "nobody",
+                              "--wait-s", "3"], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 1, res.stderr
+        last = res.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"lanebus actor: error: no coordinator for run nobody at {where}"), res.stderr
+        assert "Traceback" not in res.stderr
