@@ -67,3 +67,15 @@ def test_bad_roles_name_the_choices(roles, message):
 def test_roles_default_to_all_three():
     assert HostConfig().role_set == {"learner", "recorder", "actors"}
     assert HostConfig(roles="recorder, learner").role_set == {"learner", "recorder"}
+
+
+def test_help_explains_cores_roles_and_the_wait(capsys):
+    from deploy.cli import build_parser
+
+    for verb, shown, hidden in [("train", ("--cores", "--roles", "--wait-s"), ()),
+                                ("actor", ("--cores", "--wait-s", "--id"), ("--roles STR",)),
+                                ("record", ("--cores", "--wait-s"), ("--roles STR",))]:
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([verb, "--help"])
+        out = capsys.readouterr().out
+        assert all(flag in out for flag in shown) and not any(flag in out for flag in hidden), verb
