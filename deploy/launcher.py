@@ -344,7 +344,13 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                 else:  # nothing may be published before someone archives it
                     out(f"lanebus: waiting up to {host.wait_s:.0f} s for a recorder: lanebus record {joining} "
                         "--archive PATH")
-                _wait_alive(watch, [("recorder", 0)], roles, start_timeout if "recorder" in local else host.wait_s)
+                try:
+                    _wait_alive(watch, [("recorder", 0)], roles, start_timeout if "recorder" in local else host.wait_s)
+                except RunFailed:
+                    if "recorder" in local:
+                        raise
+                    raise RunFailed(f"no recorder joined run {cfg.run!r} within {host.wait_s:.0f} s (--wait-s); "
+                                    f"start one: lanebus record {joining} --archive PATH") from None
                 learner_args = ["--run-dir", str(run_dir)]
                 learner = start("learner", "learner", learner_args + (["--resume"] if resume is not None else []))
                 slots.append(_Slot("learner", "learner", "learner", learner_args, learner, ("--resume",)))
