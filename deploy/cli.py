@@ -215,6 +215,8 @@ def join_coordinator(args: argparse.Namespace, host: HostConfig) -> None:
         return
     overrides = overrides_from_args(args)
     bus, run = from_dict(BusConfig, overrides.get("bus", {})), overrides.get("run", RunConfig().run)
+    if not args.config:
+        refuse_read_only_session(args.role, bus)  # before an id is handed out to a process that cannot use it
     try:
         data, ident = join_run(bus, run, host.wait_s, actor=wants_id, who=f"lanebus {args.role}")
     except (NoCoordinator, JoinRefused) as exc:
@@ -227,6 +229,21 @@ def join_coordinator(args: argparse.Namespace, host: HostConfig) -> None:
     print(f"lanebus {args.role}: joined run {run} at {bus.connect}"
           + (f" as actor {args.id}" if args.role == "actor" else "")
           + ("" if args.config else " (config from its coordinator)"), file=sys.stderr, flush=True)
+
+
+def refuse_read_only_session(role: str, bus: BusConfig) -> None:
+    """A role started by hand against `train`'s own router would present the run's read-only monitor user (all
+    this host has): the router would drop everything it published, silently. JoinFailed saying so instead."""
+    from common.credentials import RunCredentials
+
+    if not bus.auth or bus.config_file:
+        return
+    monitor = RunCredentials.find_monitor(bus.connect)
+    if monitor is not None and RunCredentials.find(bus.connect) == monitor[0]:
+        raise JoinFailed(f"the router at {bus.connect} is the one `lanebus train` embeds for run {monitor[1]}: it "
+                         "admits the roles train starts and, from here, read-only tools only; for roles such as "
+                         f"`lanebus {role}` started by hand run `lanebus router` and `lanebus train --bus.connect` "
+                         "(README: \"A router of its own\")")
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
@@ -332,6 +349,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.role in JOINING_ROLES:
             join_coordinator(args, host)
         cfg = resolve_config(args) if args.role != "replay" else _replay_config(args)
+        if args.role in JOINING_ROLES:
+            refuse_read_only_session(args.role, cfg.bus)
         if args.role in ("train", "collect"):
             from common.config import check_actor_count
 

@@ -2,6 +2,7 @@
 for byte and a free actor id, a full run refuses with its reason, and no coordinator is a clear error."""
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -61,3 +62,26 @@ def test_lanebus_actor_without_a_coordinator_or_a_router_exits_with_one_line(rou
         last = res.stderr.strip().splitlines()[-1]
         assert last.startswith(f"lanebus actor: error: no coordinator for run nobody at {where}"), res.stderr
         assert "Traceback" not in res.stderr
+
+
+def test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted(tmp_path, endpoint):
+    """From the run's host, a role started by hand against `train`'s embedded router has only the read-only
+    monitor user (the router would drop everything it published): it says so and exits, holding no id."""
+    env = {**os.environ, "LANEBUS_CREDENTIALS_DIR": str(tmp_path / "creds")}
+    env.pop("LANEBUS_ROLE_CREDENTIALS", None)
+    train = subprocess.Popen(
+        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "200000", "--actors", "1",
+         "--actor-ids", "2", "--dqn.hidden", "16", "--run", "own", "--out", str(tmp_path), "--bus.listen", endpoint,
+         "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        res = subprocess.run([sys.executable, "-m", "deploy.cli", "actor", "--bus.connect", endpoint, "--run", "own"],
+                             capture_output=True, text=True, timeout=180, env=env)
+        assert res.returncode == 1, res.stderr
+        assert res.stderr.strip().splitlines()[-1] == (
+            f"lanebus actor: error: the router at {endpoint} is the one `lanebus train` embeds for run own: it admits "
+            "the roles train starts and, from here, read-only tools only; for roles such as `lanebus actor` started "
+            "by hand run `lanebus router` and `lanebus train --bus.connect` (README: \"A router of its own\")")
+        assert train.poll() is None  # the run goes on
+    finally:
+        train.terminate()
+        train.wait(60)
