@@ -1,10 +1,11 @@
-"""A run across four hosts: network namespaces the test creates (veth pairs into a bridge), each role a
-separate `lanebus` command in its own namespace, sharing nothing but the network.
+"""A run across hosts: network namespaces the test creates (veth pairs into a bridge in a namespace of its
+own), each role a separate `lanebus` command in its own namespace, sharing nothing but the network.
 
     ns A  lanebus router --bus.listen tcp/A:7447
     ns B  lanebus train --roles learner,recorder --bus.connect tcp/A:7447 --run NAME --actor-ids 2   (coordinator)
     ns C  lanebus actor --bus.connect tcp/A:7447 --run NAME          (no --config, no --id)
     ns D  lanebus actor --bus.connect tcp/A:7447 --run NAME          (the same command, started later)
+    ns E  lanebus monitor --bus.connect tcp/A:7447 --run NAME --once 4
 
 The actors fetch the config and an actor id from the coordinator; the archive must hold both actors'
 rollouts with no sequence gap, exactly the ones the learner counted, and the greedy policy must learn.
@@ -12,6 +13,7 @@ rollouts with no sequence gap, exactly the ones the learner counted, and the gre
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -98,7 +100,7 @@ def hosts():
         pytest.skip(f"{SUBNET}.0/24 is in use on this machine; the multi-host test needs it free")
     h = Hosts(tag)
     try:
-        h.create(["a", "b", "c", "d"])
+        h.create(["a", "b", "c", "d", "e"])
         yield h
     finally:
         h.close()
@@ -114,7 +116,7 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> 
 
 
 @pytest.mark.slow
-def test_a_run_across_four_hosts(hosts, tmp_path):
+def test_a_run_across_hosts(hosts, tmp_path):
     router_at = f"tcp/{hosts.address['a']}:{PORT}"
     router_log, train_log = tmp_path / "router.log", tmp_path / "train.log"
     router = hosts.start("a", ["router", "--bus.listen", router_at], router_log)
@@ -130,6 +132,14 @@ def test_a_run_across_four_hosts(hosts, tmp_path):
     _wait_for(tmp_path / "actor-c.log", "joined run", first, 120)
     time.sleep(8)  # the run is training: the second actor joins late, as one started by hand on another host does
     second = hosts.start("d", joining, tmp_path / "actor-d.log")
+    _wait_for(tmp_path / "actor-d.log", "joined run", second, 120)
+    # a monitor from yet another host sees every role of the run, wherever it runs
+    monitor = hosts.start("e", ["monitor", "--bus.connect", router_at, "--run", run, "--once", "4", "--width", "160"],
+                          tmp_path / "monitor.log")
+    assert monitor.wait(120) == 0, (tmp_path / "monitor.log").read_text()
+    frame = (tmp_path / "monitor.log").read_text()
+    for role in ("recorder/0", "learner/0", "actor/0", "actor/1"):
+        assert re.search(rf"{role}\s+alive", frame), frame
 
     assert coordinator.wait(420) == 0, train_log.read_text()[-4000:]
     assert first.wait(60) == 0 and second.wait(60) == 0  # both heard the run's STOP
