@@ -89,9 +89,12 @@ class Hosts:
 @pytest.fixture
 def hosts():
     tag = f"lb{os.getpid() % 100000}"
-    probe = _ip("netns", "add", f"{tag}probe", check=False) if os.geteuid() == 0 else None
-    if probe is None or probe.returncode != 0:
-        why = "not root" if probe is None else probe.stderr.strip()
+    try:
+        probe = _ip("netns", "add", f"{tag}probe", check=False)
+        why = probe.stderr.strip() if probe.returncode != 0 else ""
+    except FileNotFoundError:
+        why = "no `ip` command (iproute2)"
+    if why:
         pytest.skip(f"this machine cannot create network namespaces (ip netns add: {why}); the multi-host test "
                     "needs root and iproute2")
     _ip("netns", "del", f"{tag}probe", check=False)
