@@ -495,10 +495,10 @@ def format_summary(summary: dict) -> str:
         lines.append(f"archive: written by the recorder on another host ({check['messages']} messages and "
                      f"{check['seq_gaps_total']} sequence gaps by its last metrics); not checked here against "
                      "the learner's counts: compare with its recorder_summary.json there")
-        return "\n".join(lines)
-    lines.append(f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
-                 f"lanebus inspect {summary['archive']})")
-    if check.get("pieces", 1) > 1:  # split (--record.split-*) or restarted: common/archive_index.py reads it whole
+    else:
+        lines.append(f"archive: {summary['archive']}  ({check.get('messages', 0)} messages; {held}; "
+                     f"lanebus inspect {summary['archive']})")
+    if check.get("pieces", 1) > 1 and not check.get("remote"):  # split or restarted: archive_index.py reads it whole
         lines.append(f"archive in {check['pieces']} pieces, listed in "
                      f"{RunFolder(Path(summary['archive']).parent).archive_index}")
     if check.get("weights_skipped"):

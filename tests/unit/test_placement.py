@@ -79,3 +79,15 @@ def test_help_explains_cores_roles_and_the_wait(capsys):
             build_parser().parse_args([verb, "--help"])
         out = capsys.readouterr().out
         assert all(flag in out for flag in shown) and not any(flag in out for flag in hidden), verb
+
+
+def test_how_many_actors_a_run_has_and_how_many_start_here():
+    from common.config import RunConfig
+    from deploy.launcher import _local_actors
+
+    cfg, here = _local_actors(RunConfig(actor_ids=4), HostConfig(roles="learner,recorder"))
+    assert (cfg.actors, here) == (4, 0)  # all join from elsewhere: the run's schedule counts --actor-ids
+    cfg, here = _local_actors(RunConfig(actors=3), HostConfig())
+    assert (cfg.actors, here) == (3, 3)
+    cfg, here = _local_actors(RunConfig(), HostConfig(cores=str(ALLOWED[0])))
+    assert (cfg.actors, here) == (1, 1)  # --cores with one core: one actor, sharing it
