@@ -136,13 +136,17 @@ def test_a_run_across_hosts(hosts, tmp_path):
     time.sleep(8)  # the run is training: the second actor joins late, as one started by hand on another host does
     second = hosts.start("d", joining, tmp_path / "actor-d.log")
     _wait_for(tmp_path / "actor-d.log", "joined run", second, 120)
-    # a monitor from yet another host sees every role of the run, wherever it runs
-    monitor = hosts.start("e", ["monitor", "--bus.connect", router_at, "--run", run, "--once", "4", "--width", "160"],
-                          tmp_path / "monitor.log")
-    assert monitor.wait(120) == 0, (tmp_path / "monitor.log").read_text()
-    frame = (tmp_path / "monitor.log").read_text()
-    for role in ("recorder/0", "learner/0", "actor/0", "actor/1"):
-        assert re.search(rf"{role}\s+alive", frame), frame
+    # a monitor from yet another host sees every role of the run, wherever it runs (the late actor's token comes
+    # once its env and network are built: look again if a frame came before it)
+    for _ in range(3):
+        monitor = hosts.start("e", ["monitor", "--bus.connect", router_at, "--run", run, "--once", "4", "--width",
+                                    "160"], tmp_path / "monitor.log")
+        assert monitor.wait(120) == 0, (tmp_path / "monitor.log").read_text()
+        frame = (tmp_path / "monitor.log").read_text()
+        if all(re.search(rf"{role}\s+alive", frame) for role in ("recorder/0", "learner/0", "actor/0", "actor/1")):
+            break
+    else:
+        raise AssertionError(f"the monitor never saw every role alive:\n{frame}")
 
     assert coordinator.wait(420) == 0, train_log.read_text()[-4000:]
     assert first.wait(60) == 0 and second.wait(60) == 0  # both heard the run's STOP
