@@ -52,7 +52,7 @@ PUTS = {
 }
 # key -> the identities that alone may declare a queryable on it or reply on it
 SERVES = {_suffix(keys.weights(_RUN)): ("learner",), _suffix(keys.generation(_RUN)): ("learner",),
-          _suffix(keys.config(_RUN)): ("coordinator",), _suffix(keys.join(_RUN)): ("coordinator",)}
+          _suffix(keys.run_config(_RUN)): ("coordinator",), _suffix(keys.join(_RUN)): ("coordinator",)}
 # liveliness token keys -> the identities that alone may hold one there
 TOKENS = {_suffix(keys.role_alive(_RUN, role)): (identity,)
           for identity, role in (("coordinator", "launcher"), ("learner", "learner"), ("actor", "actor"),

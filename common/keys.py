@@ -17,7 +17,7 @@ __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name", "FAMILIES", "family", "with_run", "every_run", "every_run_alive", "run_of",
-    "metrics_source", "is_concrete", "role_metrics", "role_alive", "config", "join",
+    "metrics_source", "is_concrete", "role_metrics", "role_alive", "run_config", "join",
 ]
 
 ROOT = "lanebus"
@@ -119,6 +119,18 @@ def status(run: str) -> str:
     return f"{run_prefix(run)}/status"
 
 
+def run_config(run: str) -> str:
+    """The coordinator's queryable (``lanebus train``): the reply is the run's config.json, as JSON text.
+    Roles started by hand on any host fetch their config here; only the coordinator declares it."""
+    return f"{run_prefix(run)}/config"
+
+
+def join(run: str) -> str:
+    """The coordinator's queryable that hands out a free actor id: the reply is JSON, ``{"actor_id": K}``
+    or ``{"refused": "why"}`` when every id the run accepts is taken."""
+    return f"{run_prefix(run)}/join"
+
+
 def generation(run: str) -> str:
     """Gradient-free search: the learner's generation announcements (seeds and scalars)."""
     return f"{run_prefix(run)}/generation"
@@ -143,16 +155,6 @@ def alive(run: str, role: str, ident: int) -> str:
 def role_alive(run: str, role: str) -> str:
     """Every liveliness token key of one role (``alive/<role>/**``)."""
     return f"{run_prefix(run)}/alive/{role}/**"
-
-
-def config(run: str) -> str:
-    """The coordinator's queryable: its reply is the run's config as JSON."""
-    return f"{run_prefix(run)}/config"
-
-
-def join(run: str) -> str:
-    """The coordinator's queryable: its reply hands out a free actor id."""
-    return f"{run_prefix(run)}/join"
 
 
 def all_alive(run: str) -> str:

@@ -215,13 +215,13 @@ def test_only_the_coordinator_hands_out_the_config_and_actor_ids(in_workdir):
         with Bus(_client(work, router.endpoint, "actor"), RUN, "actor", 0) as actor, \
                 Bus(_client(work, router.endpoint, "monitor"), RUN, "monitor", 0, token=False) as monitor:
             queryables = [actor.session.declare_queryable(key, lambda q, key=key: q.reply(key, b'{"forged": 1}'))
-                          for key in (keys.join(RUN), keys.config(RUN))]
+                          for key in (keys.join(RUN), keys.run_config(RUN))]
             time.sleep(0.3)
 
             def answers(key: str) -> list[bytes]:
                 return [r.ok.payload.to_bytes() for r in monitor.session.get(key, timeout=1.0) if r.ok is not None]
 
-            assert answers(keys.join(RUN)) == [] and answers(keys.config(RUN)) == []
+            assert answers(keys.join(RUN)) == [] and answers(keys.run_config(RUN)) == []
             with Bus(_client(work, router.endpoint, "coordinator"), RUN, "launcher", 0) as coordinator:
                 coordinator.session.declare_queryable(keys.join(RUN), lambda q: q.reply(keys.join(RUN), b'{"id": 0}'))
                 time.sleep(0.3)
