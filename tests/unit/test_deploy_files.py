@@ -24,9 +24,6 @@ ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
 # the compose spec's JSON schema, as docker-compose 1.29.2 (PyPI) ships it in compose/config/compose_spec.json
 COMPOSE_SCHEMA = json.loads((ROOT / "tests" / "data" / "compose_spec.json").read_text())
-# flags of the multi-host interface (issue 12) that another branch adds to `lanebus train` (and `lanebus actor`
-# without --id); once it is merged, INTERFACE_FLAGS can go
-INTERFACE_FLAGS = {"--roles"}
 IDENTITY_OF = {"train": "coordinator", "learner": "learner", "actor": "actor", "record": "recorder",
                "monitor": "monitor"}
 
@@ -43,10 +40,8 @@ def _compose() -> dict:
 def _check_command(args: list[str]) -> None:
     """``args`` (a `lanebus` command line without the program) names a subcommand and only flags it has."""
     assert args[0] in ROLES, f"{args[0]!r} is not a lanebus subcommand"
-    if args[0] == "actor" and "--id" not in args:  # the interface hands ids out; this branch's actor needs one
-        args = [*args, "--id", "0"]
     _, unknown = build_parser().parse_known_args(args)
-    assert {a for a in unknown if a.startswith("-")} <= INTERFACE_FLAGS, args
+    assert not [a for a in unknown if a.startswith("-")], args
 
 
 def test_the_shipped_zenoh_configs_are_what_the_access_control_function_makes():
