@@ -48,6 +48,8 @@ class Actor:
         self.episode_id = 0
         self.epoch = time.time_ns()  # this process's start: tells a restarted actor's pieces apart
         self.env_steps = 0
+        # where the step time goes (seconds): the env's step and reset, the policy, building and sending pieces
+        self.env_s = self.policy_s = self.send_s = 0.0
         self._obs, _ = env.reset()
         self._episode_return = 0.0
         self._episode_len = 0
@@ -74,10 +76,15 @@ class Actor:
 
     def step(self) -> None:
         """One env step; publishes a piece when it is full or the episode ends."""
+        t0 = time.perf_counter()
         if not self._act_buf:  # a piece's first step: the newest weights act for all of it
             self._switch_weights()
         action, logp = self.policy.select_action(self._obs_buf[-1])
+        t1 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action)
+        t2 = time.perf_counter()
+        self.policy_s += t1 - t0
+        self.env_s += t2 - t1
         self.env_steps += 1
         self._episode_return += float(reward)
         self._episode_len += 1
@@ -90,13 +97,16 @@ class Actor:
         full = bool(self.unroll) and len(self._act_buf) >= self.unroll
         if done or full:
             self._send(bool(terminated), bool(truncated) and not terminated, crashed(info) if done else False)
+            self.send_s += time.perf_counter() - t2
         if done:
             if self.on_episode:
                 self.on_episode(EpisodeStats(self.actor_id, self.episode_id, self._episode_return,
                                              self._episode_len, crashed(info)))
             self.episode_id += 1
             self._episode_return, self._episode_len = 0.0, 0
+            t3 = time.perf_counter()
             self._obs, _ = self.env.reset()
+            self.env_s += time.perf_counter() - t3
         if done or full:
             self._start_piece()
 

@@ -149,12 +149,16 @@ class RolloutActor(ActorRole):
         self.learner_alive = alive
 
     def metrics(self) -> dict[str, float]:
-        steps = self.actor.env_steps if self.actor is not None else 0
+        a = self.actor
+        steps = a.env_steps if a is not None else 0
         values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
                   "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
                   "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,
                   "actor/weights_received": self.weights.received, "actor/weights_ignored_old": self.weights.ignored_old,
-                  "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left}
+                  "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left,
+                  # where this actor's time went (s): env step and reset, policy (and loading weights), pieces out
+                  "actor/env_s": a.env_s if a else 0.0, "actor/policy_s": a.policy_s if a else 0.0,
+                  "actor/send_s": a.send_s if a else 0.0}
         if hasattr(self.policy, "epsilon"):
             values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
         return values
