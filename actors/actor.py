@@ -6,7 +6,7 @@ transitions each (whole episodes with ``unroll=0``). Weights switch only at a
 piece's first step, so every piece was produced by exactly one policy version,
 and an actor that waited (for credit, say) acts with what arrived meanwhile.
 
-    actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)
+    actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)  # on_weights(msg): after a load
     while not stopping():
         actor.step()
 """
@@ -41,9 +41,10 @@ class EpisodeStats:
 
 class Actor:
     def __init__(self, env, policy, sink: Callable[[Rollout], None], weights: WeightsSource | None,
-                 actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None):
+                 actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None,
+                 on_weights: Callable[[object], None] | None = None):
         self.env, self.policy, self.sink, self.weights = env, policy, sink, weights
-        self.actor_id, self.unroll, self.on_episode = actor_id, unroll, on_episode
+        self.actor_id, self.unroll, self.on_episode, self.on_weights = actor_id, unroll, on_episode, on_weights
         self.seq = 0
         self.episode_id = 0
         self.epoch = time.time_ns()  # this process's start: tells a restarted actor's pieces apart
@@ -68,6 +69,8 @@ class Actor:
         msg = self.weights.latest()
         if msg is not None and int(msg.version) != self.policy.version:
             self.policy.load(msg)
+            if self.on_weights:
+                self.on_weights(msg)
 
     @property
     def at_piece_start(self) -> bool:

@@ -44,6 +44,7 @@ class LatestWeights:
         self.reference, self.algo = reference, algo
         self._msg = None
         self._lock = threading.Lock()
+        self.received_at = 0.0  # unix time the newest kept message arrived
         self.received = 0
         self.ignored_old = 0
 
@@ -55,13 +56,18 @@ class LatestWeights:
         with self._lock:
             self.received += 1
             if self._msg is None or msg.version > self._msg.version:
-                self._msg = msg
+                self._msg, self.received_at = msg, time.time()
             else:
                 self.ignored_old += 1
 
     def latest(self):
         with self._lock:
             return self._msg
+
+    def arrived(self, msg) -> float | None:
+        """Unix time ``msg`` arrived, if it is still the newest held."""
+        with self._lock:
+            return self.received_at if msg is self._msg else None
 
 
 class CreditGate:
@@ -168,6 +174,14 @@ class RolloutActor(ActorRole):
         self.rollout_pub.put(wire.encode(msg))
         self.rollouts_published += 1
 
+    def _on_weights(self, msg) -> None:
+        """A new version now acts: how long after the learner stamped it (Weights.wall_time) it arrived and
+        was applied (at this actor's next piece start). Unix clocks: exact on one host, NTP-close across hosts."""
+        now, sent = time.time(), float(msg.wall_time)
+        received = self.weights.arrived(msg) or now
+        self.publish_metrics({"weights/version": float(msg.version), "weights/received_ms": 1e3 * (received - sent),
+                              "weights/applied_ms": 1e3 * (now - sent)})
+
     def _on_episode(self, ep: EpisodeStats) -> None:
         self.episodes += 1
         self.publish_metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
@@ -183,7 +197,7 @@ class RolloutActor(ActorRole):
             # (its share of the steps taken so far), not from epsilon_start again
             self.policy.steps = max(self.policy.steps, int(credit.inserted) // auto_actor_count(self.cfg.actors))
         self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
-                           unroll=unroll(self.cfg), on_episode=self._on_episode)
+                           unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights)
         while not self.stop.is_set():
             if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
                 self.gate.wait(self.stop)

@@ -10,8 +10,10 @@ For each N (``--actors-list``, default 1 and 2) and each repeat, alternated in o
   learner's ``learner/env_steps`` over log time in the run's archive, from the first learner metrics
   message at or past 10% of the budget to the last one before the budget: the steady state, with the
   start-up (imports, actors joining, learning_starts) and the end (FINISHED, STOP, the evaluation) left
-  out. ``learner/steps_per_s`` from ``learner_summary.json`` (env steps over the learner's whole life,
-  what the progress bar shows) is printed beside it.
+  out. Beside it: ``learner/steps_per_s`` from ``learner_summary.json`` (what the progress bar shows:
+  env steps from the first piece the learner took in to the latest), and "whole life", the final env
+  steps over the learner's first to last metrics message (start-up and the wait for STOP included; what
+  ``learner/steps_per_s`` meant before it counted from the first piece).
 
 While a lanebus run trains, /proc is sampled every 0.25 s for the CPU time (user + system) of each
 role process, so the table also says what share of the cores the learner, the recorder, the launcher
@@ -182,7 +184,9 @@ def steady_rate(run_dir: Path, budget: int) -> dict:
                 if upto:
                     spent[name].append(upto[-1] - (before[-1] if before else 0.0))
     span = t1 - t0
+    life = points[-1][0] - points[0][0]  # the learner's first to last metrics: start-up and end included
     return {"steps_per_s": (s1 - s0) / span, "t0": t0, "t1": t1, "steps": s1 - s0,
+            "whole_life_steps_per_s": points[-1][1] / life if life > 0 else 0.0,
             "actor_time": {name: statistics.mean(xs) / span if xs else 0.0 for name, xs in spent.items()}}
 
 
@@ -250,14 +254,14 @@ def main() -> int:
         tqdm.write(f"repeat {r} N={n} {label}: {res['steps_per_s']:.1f} env steps/s", file=sys.stderr)
     print(f"\nenv steps/s, median (min–max) of {args.repeats} repeats; {os.cpu_count()} cores; "
           f"load average at the end {os.getloadavg()[0]:.2f}\n")
-    print("| N | system | env steps/s | ÷ bare | learner/steps_per_s (whole life) | cores: actors | "
+    print("| N | system | env steps/s | ÷ bare | learner/steps_per_s | whole life | cores: actors | "
           "steps per actor CPU-s | actor time: env, policy, send, credit wait | cores: learner, recorder, launcher |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     table = {}
     for n in args.actors_list:
         bares = results[("bare", n)]
         bare = [x["steps_per_s"] for x in bares]
-        print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | | "
+        print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | | | "
               f"{statistics.median(x['cores']['actor'] for x in bares):.2f} | "
               f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | | |")
         for label, _ in variants:
@@ -271,11 +275,13 @@ def main() -> int:
                               ("actor/env_s", "actor/policy_s", "actor/send_s", "actor/credit_wait_s"))
             print(f"| {n} | {label} | {_median(rate)} | {statistics.median(ratios):.2f} "
                   f"({min(ratios):.2f}–{max(ratios):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
+                  f"{_median([x['whole_life_steps_per_s'] for x in rs])} | "
                   f"{cores['actor']:.2f} | {per_cpu:.1f} | {times} | "
                   + ", ".join(f"{cores[k]:.2f}" for k in ("learner", "recorder", "launcher")) + " |")
             table[f"{label}/{n}"] = {"ratio_median": statistics.median(ratios), "ratios": ratios, "runs": rs,
                                      "bare": bares}
-    print("\nactor time: the fraction of each actor's wall time (mean over actors) in env.step and reset, "
+    print("\nsteps per actor CPU-s: env steps/s over the CPU the actor processes used (threads included); "
+          "actor time: the fraction of each actor's wall time (mean over actors) in env.step and reset, "
           "the policy, building and sending pieces, and waiting on credit; cores: CPU seconds per second of the "
           "steady window (all actors together).")
     print("\nscaling, lanebus env steps/s against N (median):")

@@ -61,6 +61,10 @@ class Learner(Role):
         self.credit_sent, self.credit_at = (-1, -1), 0.0
         self.restarts = 0  # times this run's learner came back from its resume state
         self.caught_up: dict[str, float] = {}
+        # learner/steps_per_s counts from the first piece this process took in to the latest: the actors'
+        # start-up before it and the idle wait for STOP after the budget are not training time
+        self._rate_from: tuple[float, int] | None = None  # (monotonic time, env steps) at the first piece
+        self._rate_to = 0.0
 
     def setup(self) -> None:
         self.folder.root.mkdir(parents=True, exist_ok=True)
@@ -143,6 +147,7 @@ class Learner(Role):
             self._take(msg, arrays)
         catch_up.release()
         self.catch_up = None
+        self._rate_from = None  # the archive's pieces came in a burst: the rate counts live ones
         self.caught_up = catch_up.stats()
         log.info("caught up from the archive: %s", self.caught_up)
 
@@ -175,7 +180,7 @@ class Learner(Role):
             **t.metrics(), **ingested, **self.selector.metrics(), **self.caught_up,
             "learner/restarts": self.restarts, "learner/resume_states": self.resumes_saved,
             "learner/env_steps": self.env_steps, "learner/episodes": self.episodes,
-            "learner/steps_per_s": self.env_steps / self.elapsed, "learner/updates": t.updates,
+            "learner/steps_per_s": self.steps_per_s(), "learner/updates": t.updates,
             "learner/updates_per_s": t.updates / self.elapsed, "policy/version": t.version,
             "policy/lag_mean": self.lag_sum / pieces, "policy/lag_max": self.lag_max,
             "learner/weights_published": self.weights_published,
@@ -185,11 +190,20 @@ class Learner(Role):
             values["charts/crash_rate"] = sum(self.recent_crashes) / len(self.recent_crashes)
         return values
 
+    def steps_per_s(self) -> float:
+        """Env steps taken in per second, from the first piece this process took in to the latest."""
+        if self._rate_from is None or self._rate_to <= self._rate_from[0]:
+            return 0.0
+        return (self.env_steps - self._rate_from[1]) / (self._rate_to - self._rate_from[0])
+
     def _take(self, msg, arrays) -> None:
         if self.actor_epochs.get(msg.actor_id) != msg.actor_epoch:  # a new process under this id
             self.actor_epochs[msg.actor_id] = msg.actor_epoch
             self.received_steps[msg.actor_id] = 0  # its credit counts what *it* has in flight
         self.env_steps += len(arrays["actions"])
+        self._rate_to = time.monotonic()
+        if self._rate_from is None:
+            self._rate_from = (self._rate_to, self.env_steps)
         self.received_steps[msg.actor_id] += len(arrays["actions"])
         lag = self.trainer.version - msg.policy_version
         self.lag_sum += lag
