@@ -40,7 +40,7 @@ def run(n: int, steps: int, out: Path, seed: int) -> dict:
     cmd = [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--algo", "dqn", "--actors", str(n),
            "--force-actors", "true", "--steps", str(steps), "--quiet", "--eval.episodes", "1",
            "--eval.select-every", "0", "--seed", str(seed), "--run", name, "--out", str(out)]
-    res = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, "PYTHONPATH": str(ROOT)})
     if res.returncode != 0:
         raise SystemExit(f"lanebus train failed ({' '.join(cmd)}):\n{res.stderr[-3000:]}")
     run_dir = max(set(out.glob(f"{name}-*")) - before)

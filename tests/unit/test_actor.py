@@ -61,3 +61,28 @@ def test_apex_spread_and_single_actor_decay():
         few = epsilon_schedule(i, 2, DQNConfig(), 1000)
         assert isinstance(few, LinearDecay) and few(0) == 1.0 and few(1000) == 0.05
     assert epsilon_schedule(9, 10, DQNConfig(), 1000)(0) == apex_epsilon(9, 10)
+
+
+def test_new_weights_are_reported_once_at_a_piece_start_and_step_time_is_accounted():
+    from common.weights import to_message
+
+    env = make_env(EnvConfig(id="CartPole-v1"), seed=2)
+    net = q_network((4,), 2, (8,))
+    held = {"msg": to_message(net.state_dict(), 3, "dqn")}
+
+    class Source:
+        def latest(self):
+            return held["msg"]
+
+    loaded = []
+    actor = Actor(env, EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.0)), lambda m: None, Source(),
+                  unroll=4, on_weights=loaded.append)
+    for _ in range(6):
+        actor.step()
+    held["msg"] = to_message(net.state_dict(), 4, "dqn")  # arrives mid-piece: acts from the next piece on
+    while not actor.at_piece_start:
+        actor.step()
+        assert [int(m.version) for m in loaded] == [3]
+    actor.step()
+    assert [int(m.version) for m in loaded] == [3, 4] and actor.policy.version == 4
+    assert actor.env_s > 0 and actor.policy_s > 0 and actor.send_s > 0
