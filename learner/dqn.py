@@ -71,7 +71,9 @@ class QNetworks:
         self.total_updates = total_updates
         self.q = q_network(obs_shape, n_actions, cfg.hidden, cfg.dueling)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        # fused: one kernel for every parameter's Adam step, the same arithmetic as the per-tensor loop (which
+        # took a fifth of an update on this network; bench/learner_throughput.py)
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, fused=True)
         self.updates = 0
 
     def update(self, batch: Batch, cql_alpha: float = 0.0) -> dict[str, float]:
