@@ -6,7 +6,7 @@ transitions each (whole episodes with ``unroll=0``). Weights switch only at a
 piece's first step, so every piece was produced by exactly one policy version,
 and an actor that waited (for credit, say) acts with what arrived meanwhile.
 
-    actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)
+    actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)  # on_weights(msg): after a load
     while not stopping():
         actor.step()
 """
@@ -41,13 +41,16 @@ class EpisodeStats:
 
 class Actor:
     def __init__(self, env, policy, sink: Callable[[Rollout], None], weights: WeightsSource | None,
-                 actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None):
+                 actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None,
+                 on_weights: Callable[[object], None] | None = None):
         self.env, self.policy, self.sink, self.weights = env, policy, sink, weights
-        self.actor_id, self.unroll, self.on_episode = actor_id, unroll, on_episode
+        self.actor_id, self.unroll, self.on_episode, self.on_weights = actor_id, unroll, on_episode, on_weights
         self.seq = 0
         self.episode_id = 0
         self.epoch = time.time_ns()  # this process's start: tells a restarted actor's pieces apart
         self.env_steps = 0
+        # where the step time goes (seconds): the env's step and reset, the policy, building and sending pieces
+        self.env_s = self.policy_s = self.send_s = 0.0
         self._obs, _ = env.reset()
         self._episode_return = 0.0
         self._episode_len = 0
@@ -66,6 +69,8 @@ class Actor:
         msg = self.weights.latest()
         if msg is not None and int(msg.version) != self.policy.version:
             self.policy.load(msg)
+            if self.on_weights:
+                self.on_weights(msg)
 
     @property
     def at_piece_start(self) -> bool:
@@ -74,10 +79,15 @@ class Actor:
 
     def step(self) -> None:
         """One env step; publishes a piece when it is full or the episode ends."""
+        t0 = time.perf_counter()
         if not self._act_buf:  # a piece's first step: the newest weights act for all of it
             self._switch_weights()
         action, logp = self.policy.select_action(self._obs_buf[-1])
+        t1 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action)
+        t2 = time.perf_counter()
+        self.policy_s += t1 - t0
+        self.env_s += t2 - t1
         self.env_steps += 1
         self._episode_return += float(reward)
         self._episode_len += 1
@@ -90,13 +100,16 @@ class Actor:
         full = bool(self.unroll) and len(self._act_buf) >= self.unroll
         if done or full:
             self._send(bool(terminated), bool(truncated) and not terminated, crashed(info) if done else False)
+            self.send_s += time.perf_counter() - t2
         if done:
             if self.on_episode:
                 self.on_episode(EpisodeStats(self.actor_id, self.episode_id, self._episode_return,
                                              self._episode_len, crashed(info)))
             self.episode_id += 1
             self._episode_return, self._episode_len = 0.0, 0
+            t3 = time.perf_counter()
             self._obs, _ = self.env.reset()
+            self.env_s += time.perf_counter() - t3
         if done or full:
             self._start_piece()
 
