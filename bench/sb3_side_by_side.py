@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import subprocess
 import sys
 import time
@@ -57,9 +58,9 @@ def run_sb3(steps: int, seed: int, eval_seed: int, episodes: int) -> dict:
     return {"eval": result.as_dict(), "train_seconds": train_s, "steps": steps}
 
 
-def run_lanebus(steps: int, seed: int, out: Path, episodes: int, actors: int) -> dict:
+def run_lanebus(steps: int, seed: int, out: Path, episodes: int, actors: int, extra: list[str]) -> dict:
     cmd = [sys.executable, "-m", "deploy.cli", "train", "--algo", "dqn", "--steps", str(steps), "--seed", str(seed),
-           "--run", "lanebus-dqn", "--out", str(out), "--eval.episodes", str(episodes), "--quiet"]
+           "--run", "lanebus-dqn", "--out", str(out), "--eval.episodes", str(episodes), "--quiet", *extra]
     if actors:
         cmd += ["--actors", str(actors)]
     start = time.monotonic()
@@ -80,10 +81,13 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=30, help="evaluation episodes, seeds 10000+k (default: 30)")
     parser.add_argument("--actors", type=int, default=0, help="lanebus actors (default 0: one per core)")
     parser.add_argument("--out", type=Path, default=Path("runs/sb3"), help="folder for lanebus's run folder")
+    parser.add_argument("--lanebus-args", default="", metavar="FLAGS",
+                        help="more `lanebus train` flags, one string (e.g. \"--eval.select-every 0\": keep the last "
+                             "weights, as SB3 does, instead of scoring checkpoints while training)")
     args = parser.parse_args()
     sb3 = run_sb3(args.steps, args.seed, 10_000, args.episodes)
     print(f"sb3: trained in {sb3['train_seconds']:.0f} s", flush=True)
-    lb = run_lanebus(args.steps, args.seed, args.out, args.episodes, args.actors)
+    lb = run_lanebus(args.steps, args.seed, args.out, args.episodes, args.actors, shlex.split(args.lanebus_args))
     by_name = {r["policy"]: r for r in lb["eval"]}
     rows = [("lanebus dqn (greedy)", by_name["dqn (greedy)"], lb["train_seconds"]),
             ("sb3 dqn (greedy)", sb3["eval"], sb3["train_seconds"])]
