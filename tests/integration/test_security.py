@@ -114,6 +114,17 @@ def _versions_heard(bus: Bus, out: list) -> None:
     bus.subscribe(keys.weights(RUN), "Weights", lambda _k, m: out.append(m.version))
 
 
+def _learner_reaches_monitor(monitor_cfg: BusConfig, learner_cfg: BusConfig, version: int) -> bool:
+    """Opens a monitor and a learner session with these configs; True if the learner's weights put (``version``)
+    reaches the monitor: the positive control beside each refusal."""
+    seen = []
+    with Bus(monitor_cfg, RUN, "monitor", 0, token=False) as monitor, Bus(learner_cfg, RUN, "learner", 0) as learner:
+        _versions_heard(monitor, seen)
+        time.sleep(0.3)
+        learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=version)))
+        return _wait(lambda: seen == [version])
+
+
 def test_an_actor_cannot_publish_weights_and_only_the_coordinator_stops_a_run(in_workdir):
     work = in_workdir
     with _Router(work, "router-acl.json5") as router:
@@ -172,13 +183,8 @@ def test_tls_with_a_wrong_password_cannot_join_and_the_right_one_can(in_workdir)
             Bus(_client(work, router.endpoint, "actor", password="not-the-password"), RUN, "actor", 0)
         with pytest.raises(BusError):  # plain TCP to a TLS listener: no session either
             Bus(BusConfig(connect=router.endpoint.replace("tls/", "tcp/"), auth=False), RUN, "actor", 1)
-        seen = []
-        with Bus(_client(work, router.endpoint, "monitor"), RUN, "monitor", 0, token=False) as monitor, \
-                Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0) as learner:
-            _versions_heard(monitor, seen)
-            time.sleep(0.3)
-            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=2)))
-            assert _wait(lambda: seen == [2])
+        assert _learner_reaches_monitor(_client(work, router.endpoint, "monitor"),
+                                        _client(work, router.endpoint, "learner"), 2)
 
 
 def test_mutual_tls_refuses_a_client_without_a_certificate(in_workdir):
@@ -186,25 +192,15 @@ def test_mutual_tls_refuses_a_client_without_a_certificate(in_workdir):
     with _Router(work, "router-mtls.json5", "tls") as router:
         with pytest.raises(BusError, match="missing or untrusted certificate"):  # the right password, no certificate
             Bus(_client(work, router.endpoint, "learner"), RUN, "learner", 0)
-        seen = []
-        with Bus(_client(work, router.endpoint, "monitor", mtls=True), RUN, "monitor", 0, token=False) as monitor, \
-                Bus(_client(work, router.endpoint, "learner", mtls=True), RUN, "learner", 0) as learner:
-            _versions_heard(monitor, seen)
-            time.sleep(0.3)
-            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=3)))
-            assert _wait(lambda: seen == [3])
+        assert _learner_reaches_monitor(_client(work, router.endpoint, "monitor", mtls=True),
+                                        _client(work, router.endpoint, "learner", mtls=True), 3)
 
 
 def test_the_plain_router_config_admits_anyone(in_workdir):
     work = in_workdir
     with _Router(work, "router-plain.json5") as router:
-        seen = []
         cfg = BusConfig(connect=router.endpoint, auth=False)
-        with Bus(cfg, RUN, "monitor", 0, token=False) as monitor, Bus(cfg, RUN, "learner", 0) as learner:
-            _versions_heard(monitor, seen)
-            time.sleep(0.3)
-            learner.publisher(keys.weights(RUN)).put(wire.encode(wire.Weights(version=4)))
-            assert _wait(lambda: seen == [4])
+        assert _learner_reaches_monitor(cfg, cfg, 4)
 
 
 def test_only_the_coordinator_hands_out_the_config_and_actor_ids(in_workdir):
