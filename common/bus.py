@@ -183,8 +183,8 @@ class Bus:
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
-    def query(self, key: str, type_name: str, timeout: float = 1.0):
-        """The first well-formed reply to a query on ``key``, or None."""
+    def _replies(self, key: str, timeout: float):
+        """The payloads of the replies to a query on ``key``, in order; replies on a wildcard key are dropped."""
         for answer in self.session.get(key, timeout=timeout):
             sample = answer.ok
             if sample is None:
@@ -192,18 +192,20 @@ class Bus:
             if not keys.is_concrete(str(sample.key_expr)):
                 self.drops.drop("wildcard_key", key, f"a reply on {sample.key_expr}")
                 continue
+            yield sample.payload.to_bytes()
+
+    def query(self, key: str, type_name: str, timeout: float = 1.0):
+        """The first well-formed reply to a query on ``key``, or None."""
+        for payload in self._replies(key, timeout):
             try:
-                return decode(type_name, sample.payload.to_bytes())
+                return decode(type_name, payload)
             except WireError as exc:
                 self.drops.drop(exc.kind, key, str(exc))
         return None
 
     def query_bytes(self, key: str, timeout: float = 1.0) -> bytes | None:
         """The payload of the first reply to a query on ``key``, or None (no queryable, or none answered)."""
-        for answer in self.session.get(key, timeout=timeout):
-            if answer.ok is not None:
-                return answer.ok.payload.to_bytes()
-        return None
+        return next(self._replies(key, timeout), None)
 
     def watch_alive(self, key: str, callback: Callable[[str, bool], None]) -> None:
         """``callback(token_key, alive)`` for tokens under ``key``, present ones included."""
