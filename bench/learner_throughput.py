@@ -5,8 +5,9 @@ Q-network (MLP 256-256 on the 5x5 kinematics observation, 3 actions, Adam, Huber
 clipping at 10: the defaults), each update sampling its batch from a ``ReplayBuffer``, against SB3
 DQN's ``train(gradient_steps=K, batch_size=B)`` on the same architecture, the same observation shape,
 the same batch and optimizer settings, sampling from its own ``ReplayBuffer``. Both buffers hold the
-same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). A
-third line is lanebus with torch's per-tensor Adam loop, what ``QNetworks`` used before its fused Adam.
+same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Two
+more lines measure what came before: lanebus with autograd's backward pass instead of the hand-written
+gradient (``learner/td_grad.py``), and with autograd and torch's per-tensor Adam loop as well.
 
 **ingest** (real processes on a real Zenoh router opened here on a free loopback port, multicast
 scouting off): the learner role (``python -m deploy.cli learner``, DQN on the lane-switch env, every
@@ -48,7 +49,8 @@ def _random_transitions(n: int, obs_shape: tuple[int, ...], n_actions: int, seed
     return obs, rng.integers(n_actions, size=n), rng.standard_normal(n).astype(np.float32)
 
 
-def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool = True) -> float:
+def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool = True,
+                    manual_grad: bool = True) -> float:
     import torch
 
     from common.config import DQNConfig
@@ -56,7 +58,7 @@ def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool
     from learner.replay import ReplayBuffer
 
     cfg = DQNConfig(batch_size=batch)
-    nets = QNetworks(obs.shape[1:], 3, cfg)
+    nets = QNetworks(obs.shape[1:], 3, cfg, manual_grad=manual_grad)
     if not fused:  # what QNetworks used before: torch's per-tensor Adam loop
         nets.opt = torch.optim.Adam(nets.q.parameters(), lr=cfg.lr)
     replay = ReplayBuffer(cfg.buffer_size, obs.shape[1:], cfg.n_step, cfg.gamma)
@@ -101,23 +103,30 @@ def part_updates(args) -> dict:
 
     set_single_thread()
     obs, actions, rewards = _random_transitions(10_000, (5, 5), 3, seed=0)
-    rows = {"lanebus": [], "sb3": [], "lanebus, per-tensor Adam (before)": []}
+    variants = {  # name: (fused Adam, hand-written gradient)
+        "lanebus": (True, True),
+        "lanebus, autograd (before the hand-written gradient)": (True, False),
+        "lanebus, autograd and per-tensor Adam (before both)": (False, False),
+    }
+    rows = {name: [] for name in ("lanebus", "sb3", *list(variants)[1:])}
     for _ in tqdm(range(args.repeats), desc="updates", unit="repeat", dynamic_ncols=True):
-        rows["lanebus"].append(lanebus_updates(obs, actions, rewards, args.updates, args.batch))
-        rows["sb3"].append(sb3_updates(obs, actions, rewards, args.updates, args.batch))
-        rows["lanebus, per-tensor Adam (before)"].append(
-            lanebus_updates(obs, actions, rewards, args.updates, args.batch, fused=False))
-    ratios = [a / b for a, b in zip(rows["lanebus"], rows["sb3"])]
-    before = [a / b for a, b in zip(rows["lanebus, per-tensor Adam (before)"], rows["sb3"])]
+        for name in rows:
+            if name == "sb3":
+                rows[name].append(sb3_updates(obs, actions, rewards, args.updates, args.batch))
+            else:
+                fused, manual = variants[name]
+                rows[name].append(lanebus_updates(obs, actions, rewards, args.updates, args.batch, fused, manual))
+    ratios = {name: [a / b for a, b in zip(xs, rows["sb3"])] for name, xs in rows.items() if name != "sb3"}
     print(f"\nDQN updates/s, MLP 256-256 on a 5x5 observation, 3 actions, batch {args.batch}, "
           f"{args.updates} updates per measurement, torch {torch.__version__} with {torch.get_num_threads()} "
           f"thread; median (min–max) of {args.repeats} alternated repeats\n")
-    print("| learner | updates/s |\n|---|---|")
+    print("| learner | updates/s | ÷ sb3 |\n|---|---|---|")
     for name, xs in rows.items():
-        print(f"| {name} | {statistics.median(xs):.0f} ({min(xs):.0f}–{max(xs):.0f}) |")
-    print(f"\nlanebus ÷ sb3: {statistics.median(ratios):.2f} ({min(ratios):.2f}–{max(ratios):.2f}); goal ≥ 1.5; "
-          f"before (per-tensor Adam) ÷ sb3: {statistics.median(before):.2f} ({min(before):.2f}–{max(before):.2f})")
-    return {**rows, "ratios": ratios, "before_ratios": before}
+        r = ratios.get(name)
+        ratio = f"{statistics.median(r):.2f} ({min(r):.2f}–{max(r):.2f})" if r else ""
+        print(f"| {name} | {statistics.median(xs):.0f} ({min(xs):.0f}–{max(xs):.0f}) | {ratio} |")
+    print(f"\nlanebus ÷ sb3: {statistics.median(ratios['lanebus']):.2f}; goal ≥ 1.5")
+    return {**rows, "ratios": ratios}
 
 
 # --- ingest --------------------------------------------------------------------------------------------

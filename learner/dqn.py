@@ -24,8 +24,9 @@ from common.config import DQNConfig
 from common.networks import q_network
 from learner.replay import Batch, ReplayBuffer
 from learner.resume import numpy_rng_state, set_numpy_rng_state
+from learner.td_grad import TDGradient, layers_of
 
-__all__ = ["td_target", "td_loss", "cql_penalty", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
+__all__ = ["td_target", "td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
 
 def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor,
@@ -61,11 +62,24 @@ def cql_penalty(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     return (torch.logsumexp(q, dim=1) - chosen).mean()
 
 
+@torch.no_grad()
+def clip_grad_norm(params: list[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Scale the gradients so their global L2 norm is at most ``max_norm``; returns the norm before.
+
+    torch.nn.utils.clip_grad_norm_'s arithmetic (total = ||(||g_i||)_i||, g *= min(1, max/(total+1e-6)))
+    without its per-call grouping of tensors by device, which cost a tenth of an update here.
+    """
+    grads = [p.grad for p in params if p.grad is not None]
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, (max_norm / (total + 1e-6)).clamp(max=1.0))
+    return total
+
+
 class QNetworks:
     """The online and target Q-networks and their optimizer; one SGD step per :meth:`update`."""
 
     def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
-                 total_updates: int = 0):
+                 total_updates: int = 0, manual_grad: bool = True):
         torch.manual_seed(seed)
         self.cfg = cfg
         self.total_updates = total_updates
@@ -74,6 +88,10 @@ class QNetworks:
         # fused: one kernel for every parameter's Adam step, the same arithmetic as the per-tensor loop (which
         # took a fifth of an update on this network; bench/learner_throughput.py)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, fused=True)
+        self.params = list(self.q.parameters())
+        # the hand-written backward pass (learner/td_grad.py) where the network has a shape it knows
+        # (both that q_network builds); autograd otherwise, and always for the CQL penalty
+        self.td_grad = TDGradient(self.q, self.q_target, cfg.loss) if manual_grad and layers_of(self.q) else None
         self.updates = 0
 
     def update(self, batch: Batch, cql_alpha: float = 0.0) -> dict[str, float]:
@@ -84,30 +102,34 @@ class QNetworks:
         terminated = torch.from_numpy(batch.terminated)
         actions = torch.from_numpy(batch.actions)
         discounts = torch.from_numpy(batch.discounts)
-        with torch.no_grad():
-            next_q_target = self.q_target(next_obs)
-            next_q_online = self.q(next_obs) if self.cfg.double else None
-            target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
-        q = self.q(obs)
-        loss = td_loss(q, actions, target, self.cfg.loss)
         stats = {}
-        if cql_alpha > 0:
-            penalty = cql_penalty(q, actions)
-            loss = loss + cql_alpha * penalty
-            stats["losses/cql_penalty"] = float(penalty.item())
+        if self.td_grad is not None and cql_alpha == 0:
+            loss, q_mean = self.td_grad(obs, actions, rewards, next_obs, terminated, discounts, self.cfg.double)
+        else:
+            with torch.no_grad():
+                next_q_target = self.q_target(next_obs)
+                next_q_online = self.q(next_obs) if self.cfg.double else None
+                target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
+            q = self.q(obs)
+            loss = td_loss(q, actions, target, self.cfg.loss)
+            if cql_alpha > 0:
+                penalty = cql_penalty(q, actions)
+                loss = loss + cql_alpha * penalty
+                stats["losses/cql_penalty"] = float(penalty.item())
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            q_mean = q.detach().mean()
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:
                 group["lr"] = self.cfg.lr * (1.0 - frac * (1.0 - self.cfg.lr_end_fraction))
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = (torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
-                     if self.cfg.max_grad_norm > 0 else torch.tensor(float("nan")))
+        grad_norm = (clip_grad_norm(self.params, self.cfg.max_grad_norm)
+                     if self.cfg.max_grad_norm > 0 else float("nan"))
         self.opt.step()
         self.updates += 1
         if self.updates % self.cfg.target_update_interval == 0:
             self.refresh_target()
-        return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()),
+        return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q_mean.item()),
                 "losses/grad_norm": float(grad_norm), **stats}
 
     @torch.no_grad()
