@@ -6,6 +6,12 @@ transitions each (whole episodes with ``unroll=0``). Weights switch only at a
 piece's first step, so every piece was produced by exactly one policy version,
 and an actor that waited (for credit, say) acts with what arrived meanwhile.
 
+A selection request (a Weights message with ``score_episodes`` > 0, from ``scoring()``) is taken
+when an episode ends: the actor then plays that many episodes greedily with exactly those
+weights, reset with seeds ``score_seed + k`` and marked ``score_episode = k + 1``, and goes back
+to its own episodes (the next reset seeded from its env's RNG, so the seeded resets do not
+repeat its later episodes) and to the newest weights.
+
     actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)  # on_weights(msg): after a load
     while not stopping():
         actor.step()
@@ -42,9 +48,14 @@ class EpisodeStats:
 class Actor:
     def __init__(self, env, policy, sink: Callable[[Rollout], None], weights: WeightsSource | None,
                  actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None,
-                 on_weights: Callable[[object], None] | None = None):
+                 on_weights: Callable[[object], None] | None = None, scoring: Callable[[], object] | None = None):
         self.env, self.policy, self.sink, self.weights = env, policy, sink, weights
         self.actor_id, self.unroll, self.on_episode, self.on_weights = actor_id, unroll, on_episode, on_weights
+        self.scoring = scoring
+        self._score = None  # the selection request being played, and which of its episodes
+        self._score_k = 0
+        self._resume_seed: int | None = None
+        self.scorings = 0  # requests played to the end
         self.seq = 0
         self.episode_id = 0
         self.epoch = time.time_ns()  # this process's start: tells a restarted actor's pieces apart
@@ -64,6 +75,10 @@ class Actor:
         self._logp_buf: list[float] = []
 
     def _switch_weights(self) -> None:
+        if self._score is not None:  # a scoring plays exactly the weights it asked for
+            if self.policy.version != int(self._score.version):
+                self.policy.load(self._score)
+            return
         if self.weights is None:
             return
         msg = self.weights.latest()
@@ -82,7 +97,10 @@ class Actor:
         t0 = time.perf_counter()
         if not self._act_buf:  # a piece's first step: the newest weights act for all of it
             self._switch_weights()
-        action, logp = self.policy.select_action(self._obs_buf[-1])
+        if self._score is not None:
+            action, logp = self.policy.greedy(self._obs_buf[-1]), 0.0
+        else:
+            action, logp = self.policy.select_action(self._obs_buf[-1])
         t1 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action)
         t2 = time.perf_counter()
@@ -102,16 +120,31 @@ class Actor:
             self._send(bool(terminated), bool(truncated) and not terminated, crashed(info) if done else False)
             self.send_s += time.perf_counter() - t2
         if done:
-            if self.on_episode:
+            if self.on_episode and self._score is None:  # a scoring's episodes are the learner's to report
                 self.on_episode(EpisodeStats(self.actor_id, self.episode_id, self._episode_return,
                                              self._episode_len, crashed(info)))
             self.episode_id += 1
             self._episode_return, self._episode_len = 0.0, 0
             t3 = time.perf_counter()
-            self._obs, _ = self.env.reset()
+            self._obs, _ = self.env.reset(seed=self._next_reset_seed())
             self.env_s += time.perf_counter() - t3
         if done or full:
             self._start_piece()
+
+    def _next_reset_seed(self) -> int | None:
+        """The seed of the episode about to start: a scoring's, the one after a scoring, or None."""
+        if self._score is not None:  # one of its episodes just ended
+            self._score_k += 1
+            if self._score_k < int(self._score.score_episodes):
+                return int(self._score.score_seed) + self._score_k
+            self._score, self.scorings = None, self.scorings + 1
+            return self._resume_seed
+        request = self.scoring() if self.scoring is not None else None
+        if request is None:
+            return None
+        self._score, self._score_k = request, 0
+        self._resume_seed = int(self.env.np_random.integers(2**31 - 1))
+        return int(request.score_seed)
 
     def _send(self, terminated: bool, truncated: bool, crash: bool) -> None:
         msg = Rollout(
@@ -124,6 +157,7 @@ class Actor:
             terminated=terminated, truncated=truncated,
             episode_return=self._episode_return if (terminated or truncated) else 0.0,
             crashed=crash, wall_time=time.time(), actor_env_steps=self.env_steps, actor_epoch=self.epoch,
+            score_episode=self._score_k + 1 if self._score is not None else 0,
         )
         self.seq += 1
         self._act_buf, self._rew_buf, self._logp_buf = [], [], []

@@ -37,12 +37,15 @@ class LatestWeights:
     Each one is checked before it is kept (common/validation.py: the network's names and shapes,
     finite values, the run's algo, a version at most MAX_VERSION_STEP past the one held; the first
     broadcast counts from -1, the learner's own answer to a query from anything); a bad one raises
-    WireError, which the Bus counts. An older or equal version is ignored.
+    WireError, which the Bus counts. An older or equal version is ignored, except that a selection
+    request addressed to ``actor_id`` (``score_episodes`` > 0) is kept for :meth:`take_request`.
     """
 
-    def __init__(self, reference: dict[str, tuple[int, ...]] | None = None, algo: str | None = None):
-        self.reference, self.algo = reference, algo
+    def __init__(self, reference: dict[str, tuple[int, ...]] | None = None, algo: str | None = None,
+                 actor_id: int | None = None):
+        self.reference, self.algo, self.actor_id = reference, algo, actor_id
         self._msg = None
+        self._request = None
         self._lock = threading.Lock()
         self.received_at = 0.0  # unix time the newest kept message arrived
         self.received = 0
@@ -55,6 +58,8 @@ class LatestWeights:
             check_weights(msg, self.reference, held, self.algo)
         with self._lock:
             self.received += 1
+            if msg.score_episodes > 0 and self.actor_id is not None and msg.score_actor == self.actor_id:
+                self._request = msg
             if self._msg is None or msg.version > self._msg.version:
                 self._msg, self.received_at = msg, time.time()
             else:
@@ -63,6 +68,12 @@ class LatestWeights:
     def latest(self):
         with self._lock:
             return self._msg
+
+    def take_request(self):
+        """The newest selection request for this actor not yet taken, or None."""
+        with self._lock:
+            request, self._request = self._request, None
+            return request
 
     def arrived(self, msg) -> float | None:
         """Unix time ``msg`` arrived, if it is still the newest held."""
@@ -139,7 +150,8 @@ class RolloutActor(ActorRole):
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions,
                                        epsilon_schedule(self.ident, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
-        self.weights = LatestWeights({k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}, cfg.algo)
+        self.weights = LatestWeights({k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}, cfg.algo,
+                                     self.ident)
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus
@@ -164,7 +176,7 @@ class RolloutActor(ActorRole):
                   "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left,
                   # where this actor's time went (s): env step and reset, policy (and loading weights), pieces out
                   "actor/env_s": a.env_s if a else 0.0, "actor/policy_s": a.policy_s if a else 0.0,
-                  "actor/send_s": a.send_s if a else 0.0}
+                  "actor/send_s": a.send_s if a else 0.0, "actor/scorings": a.scorings if a else 0}
         if hasattr(self.policy, "epsilon"):
             values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
         return values
@@ -197,7 +209,8 @@ class RolloutActor(ActorRole):
             # (its share of the steps taken so far), not from epsilon_start again
             self.policy.steps = max(self.policy.steps, int(credit.inserted) // auto_actor_count(self.cfg.actors))
         self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
-                           unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights)
+                           unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights,
+                           scoring=self.weights.take_request if hasattr(self.policy, "greedy") else None)
         while not self.stop.is_set():
             if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
                 self.gate.wait(self.stop)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from common.algorithms import ALGORITHMS, algo_help
+from common.algorithms import ALGORITHMS, algo_help, algorithm
 from common.options import ConfigError, check_ranges, option
 
 __all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
@@ -210,6 +210,12 @@ class EvalConfig:
                                      "weights; DQN updates about once per env step, REINFORCE and PPO once per "
                                      "batch, so they need a small value such as 4)", at_least=0)
     select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)", at_least=1)
+    select_by: str = option("auto", "who plays the selection episodes: 'learner' (inside its loop, as extra env "
+                            "steps), 'actors' (one actor at a time plays them greedily with the exact weights; "
+                            "DQN trains on them too and they count in --steps), 'auto': actors for DQN when a "
+                            "scoring's longest episodes are at most half the env steps between two scorings, "
+                            "else learner; the last weights are always scored by the learner",
+                            choices=("auto", "actors", "learner"))
 
     def __post_init__(self):
         check_ranges(self, "eval.")
@@ -300,6 +306,9 @@ class RunConfig:
 
     def __post_init__(self):
         check_ranges(self)
+        if self.eval.select_by == "actors" and algorithm(self.algo).acting != "epsilon-greedy":
+            raise ConfigError(f"eval.select_by='actors' is for DQN (its actors can act greedily and its replay "
+                              f"takes their episodes); algo={self.algo!r}: choose 'learner' or 'auto'")
 
 
 LOCAL_ROLES = ("learner", "recorder", "actors")  # what `train --roles` may start on its own host

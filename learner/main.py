@@ -31,7 +31,7 @@ from learner.algorithm import make_trainer
 from learner.catch_up import CatchUp
 from learner.ingest import RolloutIngest
 from learner.resume import ResumeState
-from learner.selection import BestWeights
+from learner.selection import ActorScores, BestWeights, scored_by
 
 __all__ = ["Learner", "run_learner"]
 
@@ -72,6 +72,9 @@ class Learner(Role):
         obs_shape, n_actions = env_spec(self.env)
         self.trainer = make_trainer(self.cfg, obs_shape, n_actions)
         self.selector = BestWeights(self.env, self.cfg.eval)
+        by = scored_by(self.cfg.eval, algorithm(self.cfg.algo).acting, max_episode_steps(self.env),
+                       self.cfg.dqn.updates_per_step)
+        self.scores = ActorScores(self.cfg.eval, self.selector) if by == "actors" and self.trainer.network is not None else None
         limits = RolloutLimits.for_run(self.cfg, obs_shape, n_actions, max_episode_steps(self.env), unroll(self.cfg))
         self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
         if self.resume:
@@ -155,10 +158,13 @@ class Learner(Role):
         t = self.trainer
         return to_message(t.state_dict(), t.version, t.algo, t.updates)
 
-    def publish_weights(self) -> None:
+    def publish_weights(self, request: dict[str, int] | None = None) -> None:
+        """The current weights out; ``request``: the Weights fields of a selection request they carry."""
         if self.trainer.network is None:
             return
         self.current_weights = self._weights_message()
+        for field, value in (request or {}).items():
+            setattr(self.current_weights, field, value)
         self.weights_pub.put(wire.encode(self.current_weights))
         self.weights_published += 1
 
@@ -178,6 +184,7 @@ class Learner(Role):
         pieces = max(ingested["ingest/rollouts"], 1.0)
         values = {
             **t.metrics(), **ingested, **self.selector.metrics(), **self.caught_up,
+            **(self.scores.metrics() if self.scores is not None else {}),
             "learner/restarts": self.restarts, "learner/resume_states": self.resumes_saved,
             "learner/env_steps": self.env_steps, "learner/episodes": self.episodes,
             "learner/steps_per_s": self.steps_per_s(), "learner/updates": t.updates,
@@ -210,8 +217,12 @@ class Learner(Role):
         self.lag_max = max(self.lag_max, lag)
         if msg.terminated or msg.truncated:
             self.episodes += 1
-            self.recent_returns.append(msg.episode_return)
-            self.recent_crashes.append(float(msg.crashed))
+            if not msg.score_episode:  # the charts are the behaviour policy's; a scoring's are select/
+                self.recent_returns.append(msg.episode_return)
+                self.recent_crashes.append(float(msg.crashed))
+        if self.scores is not None and msg.score_episode and self.scores.observe(msg):
+            log.info("new best greedy score %.2f (weights after %d updates, played by actor %d)",
+                     self.selector.best_score, self.selector.best_updates, msg.actor_id)
         self.trainer.observe(msg, arrays)
 
     def _train_step(self) -> None:
@@ -219,10 +230,11 @@ class Learner(Role):
         self.publish_credit()  # before a possibly long update: actors must not run on an old credit
         version = t.version
         t.train(max_updates=64)
-        if t.version != version:
-            self.publish_weights()  # weights before credit, so released actors act with them
+        if t.version != version:  # weights before credit, so released actors act with them
+            self.publish_weights(self.scores.request(t.updates, t.version, t.state_dict(), list(self.actor_epochs))
+                                 if self.scores is not None else None)
         self.publish_credit()
-        if t.network is not None and self.selector.maybe_score(t.updates, t.network):
+        if t.network is not None and self.scores is None and self.selector.maybe_score(t.updates, t.network):
             log.info("new best greedy score %.2f after %d updates", self.selector.best_score, t.updates)
         if self.env_steps >= self.cfg.steps:
             self._reach_budget()

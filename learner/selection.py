@@ -1,12 +1,27 @@
 """Checkpoint selection by periodic greedy evaluation (as SB3's EvalCallback keeps a best model).
 
-Every ``select_every`` updates the learner plays ``select_episodes`` greedy episodes
-(argmax of the network's outputs: Q-values or logits) on seeds 20000+k, which the
-final evaluation (10000+k) never uses, and keeps a copy of the best-scoring
-weights; the run's checkpoint is then that copy.
+Every ``select_every`` updates the greedy policy (argmax of the network's outputs: Q-values or
+logits) plays ``select_episodes`` episodes on seeds 20000+k, which the final evaluation
+(10000+k) never uses, and the best-scoring weights are kept; the run's checkpoint is then that
+copy. Who plays them (``--eval.select-by``, resolved by :func:`scored_by`):
+
+- **the learner**, inside its loop (:meth:`BestWeights.maybe_score`): extra env steps on the
+  learner's core, during which it takes in and trains nothing;
+- **an actor** (:class:`ActorScores`): the learner attaches a request to a weights broadcast
+  (``Weights.score_actor/score_episodes/score_seed``), keeps a copy of exactly those weights, and
+  that actor plays the episodes greedily with them after its current episode, marking the pieces
+  (``Rollout.score_episode`` = k+1). The score is the mean of their returns. Those transitions are
+  ordinary DQN data (replay takes them, the budget counts them), so selection costs no env step
+  that training does not use. One request is open at a time, actors take turns, and a request
+  whose episodes have not all come back within ``3 * select_every`` updates is abandoned.
+
+The last weights are always scored by the learner itself (the actors are stopping by then).
 
     selector = BestWeights(make_env(cfg.env), cfg.eval)
-    selector.maybe_score(trainer.updates, net, trainer.state_dict)
+    selector.maybe_score(trainer.updates, net)                   # the learner plays
+    scores = ActorScores(cfg.eval, selector)                     # or an actor does:
+    request = scores.request(updates, version, state_dict, actor_ids)   # -> fields for the Weights message
+    scores.observe(rollout_msg)                                  # each piece that comes back
     state = selector.best_state or trainer.state_dict()
 """
 
@@ -17,9 +32,28 @@ import torch
 
 from common.config import EvalConfig
 
-__all__ = ["greedy_return", "BestWeights", "SELECTION_SEED"]
+__all__ = ["greedy_return", "BestWeights", "ActorScores", "scored_by", "SELECTION_SEED"]
 
 SELECTION_SEED = 20_000
+
+
+def scored_by(cfg: EvalConfig, acting: str, max_episode_steps: int | None, updates_per_step: float) -> str:
+    """'actors' or 'learner': who plays the selection episodes of a run (``--eval.select-by``).
+
+    'auto' picks actors for an epsilon-greedy (DQN) learner when a scoring's longest episodes take at
+    most half the env steps between two scorings (lane switching: 5 x 40 of 1000), so greedy data
+    stays a minority of what replay holds; else (CartPole's 500-step episodes, on-policy learners,
+    whose batches must come from the behaviour policy) the learner.
+
+    >>> scored_by(EvalConfig(), "epsilon-greedy", 40, 1.0), scored_by(EvalConfig(), "epsilon-greedy", 500, 1.0)
+    ('actors', 'learner')
+    """
+    if cfg.select_by != "auto":
+        return cfg.select_by
+    if acting != "epsilon-greedy" or not max_episode_steps or cfg.select_every <= 0:
+        return "learner"
+    between = cfg.select_every / updates_per_step
+    return "actors" if max_episode_steps * cfg.select_episodes <= between / 2 else "learner"
 
 
 @torch.no_grad()
@@ -36,6 +70,8 @@ def greedy_return(env, net: torch.nn.Module, seed: int) -> float:
 
 
 class BestWeights:
+    """The best-scoring weights so far, and when the next scoring is due."""
+
     def __init__(self, env, cfg: EvalConfig):
         self.env, self.cfg = env, cfg
         self.best_score = float("-inf")
@@ -45,19 +81,30 @@ class BestWeights:
         self._next = cfg.select_every
         self.scores = 0
 
-    def maybe_score(self, updates: int, net: torch.nn.Module, force: bool = False) -> bool:
-        """Score ``net`` if ``select_every`` more updates have passed (or ``force``); True if it is the new best."""
-        if self.cfg.select_every <= 0 or (updates < self._next and not force):
-            return False
+    def due(self, updates: int) -> bool:
+        return self.cfg.select_every > 0 and updates >= self._next
+
+    def scheduled(self, updates: int) -> None:
+        """A scoring starts now: the next is due ``select_every`` updates later."""
         self._next = updates + self.cfg.select_every
+
+    def offer(self, score: float, updates: int, state: dict[str, torch.Tensor]) -> bool:
+        """A finished scoring of the weights ``state`` (after ``updates``); True if it is the new best."""
         self.scores += 1
-        self.last_score = float(np.mean([greedy_return(self.env, net, SELECTION_SEED + k)
-                                         for k in range(self.cfg.select_episodes)]))
+        self.last_score = float(score)
         if self.last_score > self.best_score:
             self.best_score, self.best_updates = self.last_score, updates
-            self.best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            self.best_state = {k: v.detach().clone() for k, v in state.items()}
             return True
         return False
+
+    def maybe_score(self, updates: int, net: torch.nn.Module, force: bool = False) -> bool:
+        """The learner plays: score ``net`` if a scoring is due (or ``force``); True if it is the new best."""
+        if self.cfg.select_every <= 0 or (not self.due(updates) and not force):
+            return False
+        self.scheduled(updates)
+        score = np.mean([greedy_return(self.env, net, SELECTION_SEED + k) for k in range(self.cfg.select_episodes)])
+        return self.offer(float(score), updates, net.state_dict())
 
     def metrics(self) -> dict[str, float]:
         if self.cfg.select_every <= 0:
@@ -65,3 +112,59 @@ class BestWeights:
         best = self.best_score if self.best_state is not None else float("nan")  # NaN: not scored yet
         return {"select/last_score": self.last_score, "select/best_score": best,
                 "select/best_updates": float(self.best_updates), "select/scores": float(self.scores)}
+
+
+class _Request:
+    def __init__(self, updates: int, version: int, state: dict[str, torch.Tensor], actor: int):
+        self.updates, self.version, self.state, self.actor = updates, version, state, actor
+        self.returns: dict[int, float] = {}  # scoring episode k -> its return
+
+
+class ActorScores:
+    """The selection scorings actors play for the learner: one open request at a time."""
+
+    def __init__(self, cfg: EvalConfig, best: BestWeights):
+        self.cfg, self.best = cfg, best
+        self.open: _Request | None = None
+        self._turn = 0
+        self.requested = self.abandoned = self.ignored = 0
+
+    def request(self, updates: int, version: int, state: dict[str, torch.Tensor],
+                actor_ids: list[int]) -> dict[str, int] | None:
+        """If a scoring is due and none is open: open one for these weights (kept as a copy) and return the
+        Weights fields that ask the next actor in turn to play it; else None."""
+        self._expire(updates)
+        if self.open is not None or not actor_ids or not self.best.due(updates):
+            return None
+        actor = sorted(actor_ids)[self._turn % len(actor_ids)]
+        self._turn += 1
+        self.best.scheduled(updates)
+        self.open = _Request(updates, version, {k: v.detach().clone() for k, v in state.items()}, actor)
+        self.requested += 1
+        return {"score_actor": actor, "score_episodes": self.cfg.select_episodes, "score_seed": SELECTION_SEED}
+
+    def _expire(self, updates: int) -> None:
+        if self.open is not None and updates - self.open.updates > 3 * self.cfg.select_every:
+            self.open = None  # its actor left, restarted or fell far behind
+            self.abandoned += 1
+
+    def observe(self, msg) -> bool:
+        """A rollout piece came in. A scoring episode's last piece of the open request records its return;
+        the request's last one finishes the scoring. True if that made a new best."""
+        k = int(msg.score_episode) - 1
+        if k < 0 or not (msg.terminated or msg.truncated):
+            return False
+        req = self.open
+        if (req is None or msg.actor_id != req.actor or msg.policy_version != req.version
+                or k >= self.cfg.select_episodes or k in req.returns):
+            self.ignored += 1  # not asked for: an old request's, a duplicate, or out of range
+            return False
+        req.returns[k] = float(msg.episode_return)
+        if len(req.returns) < self.cfg.select_episodes:
+            return False
+        self.open = None
+        return self.best.offer(float(np.mean(list(req.returns.values()))), req.updates, req.state)
+
+    def metrics(self) -> dict[str, float]:
+        return {"select/requested": float(self.requested), "select/abandoned": float(self.abandoned),
+                "select/ignored": float(self.ignored), "select/open": float(self.open is not None)}

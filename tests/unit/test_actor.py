@@ -86,3 +86,44 @@ def test_new_weights_are_reported_once_at_a_piece_start_and_step_time_is_account
     actor.step()
     assert [int(m.version) for m in loaded] == [3, 4] and actor.policy.version == 4
     assert actor.env_s > 0 and actor.policy_s > 0 and actor.send_s > 0
+
+
+def _weights(net, version: int, **request):
+    from common.weights import to_message
+
+    msg = to_message(net.state_dict(), version, "dqn")
+    for field, value in request.items():
+        setattr(msg, field, value)
+    return msg
+
+
+def test_a_selection_request_is_played_greedily_with_its_weights_on_its_seeds():
+    import torch
+
+    env = make_env(EnvConfig(id="CartPole-v1"), seed=0)
+    torch.manual_seed(0)
+    scored, newer = q_network((4,), 2, (8,)), q_network((4,), 2, (8,))
+
+    class Source:  # the newest weights are a later version than the request's
+        def latest(self):
+            return _weights(newer, 9)
+
+    requests = [_weights(scored, 7, score_actor=0, score_episodes=2, score_seed=500)]
+    policy = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(1.0), seed=0)  # eps 1: all random
+    sent = []
+    actor = Actor(env, policy, sent.append, Source(), unroll=0, scoring=lambda: requests.pop() if requests else None)
+    while len(sent) < 5:
+        actor.step()
+    ordinary, first, second, after = sent[0], sent[1], sent[2], sent[3]
+    assert ordinary.score_episode == 0 and ordinary.policy_version == 9
+    assert [first.score_episode, second.score_episode] == [1, 2] and after.score_episode == 0
+    assert first.policy_version == second.policy_version == 7 and after.policy_version == 9
+    assert actor.scorings == 1
+    for msg, seed in ((first, 500), (second, 501)):  # what the learner's greedy_return plays on that seed
+        from learner.selection import greedy_return
+
+        assert msg.episode_return == greedy_return(make_env(EnvConfig(id="CartPole-v1")), scored, seed)
+        assert (rollout_arrays(msg)["log_probs"] == 0.0).all()
+    # the episode after a scoring is not the one a reset with seed 502 would begin
+    assert not np.array_equal(rollout_arrays(after)["observations"][0],
+                              make_env(EnvConfig(id="CartPole-v1")).reset(seed=502)[0])

@@ -35,3 +35,37 @@ def test_selection_is_on_by_default_and_off_with_zero():
     sel = BestWeights(make_env(EnvConfig(id="CartPole-v1")), EvalConfig(select_every=0))
     assert not sel.maybe_score(10**6, q_network((4,), 2, (4,)), force=True) and sel.best_state is None
     assert sel.metrics() == {}
+
+
+def test_actor_scores_one_request_at_a_time_and_only_what_was_asked():
+    from types import SimpleNamespace
+
+    from common.config import EvalConfig
+    from learner.selection import ActorScores, BestWeights
+
+    cfg = EvalConfig(select_every=100, select_episodes=2)
+    best = BestWeights(None, cfg)
+    scores = ActorScores(cfg, best)
+    state = {"w": torch.ones(2)}
+
+    def piece(actor, version, k, ret, end=True):
+        return SimpleNamespace(actor_id=actor, policy_version=version, score_episode=k, episode_return=ret,
+                               terminated=False, truncated=end)
+
+    assert scores.request(50, 1, state, [0, 1]) is None  # not due yet
+    assert scores.request(100, 2, state, [1, 0]) == {"score_actor": 0, "score_episodes": 2, "score_seed": 20_000}
+    state["w"].add_(1.0)  # the learner trains on: the request keeps the weights it was made with
+    assert scores.request(300, 3, state, [0, 1]) is None  # one open at a time
+    assert not scores.observe(piece(0, 2, 1, 10.0, end=False))  # not an episode's last piece
+    assert not scores.observe(piece(1, 2, 1, 99.0))  # the other actor: not asked
+    assert not scores.observe(piece(0, 1, 1, 99.0))  # another version
+    assert not scores.observe(piece(0, 2, 3, 99.0))  # out of range
+    assert not scores.observe(piece(0, 2, 1, 10.0))
+    assert not scores.observe(piece(0, 2, 1, 12.0))  # a duplicate
+    assert scores.observe(piece(0, 2, 2, 20.0))  # done: the first score is the best
+    assert best.best_score == 15.0 and best.best_updates == 100 and torch.equal(best.best_state["w"], torch.ones(2))
+    assert scores.metrics()["select/ignored"] == 4 and scores.metrics()["select/open"] == 0
+    # the next goes to the other actor; one not answered within 3 * select_every updates is abandoned
+    assert scores.request(200, 4, state, [0, 1])["score_actor"] == 1
+    assert scores.request(501, 9, state, [0, 1]) is not None
+    assert scores.metrics()["select/abandoned"] == 1 and scores.metrics()["select/requested"] == 3
