@@ -162,6 +162,14 @@ class PPOConfig:
     value_coef: float = option(0.5, "value loss weight", at_least=0)
     entropy_coef: float = option(0.0, "entropy bonus weight", at_least=0)
     max_grad_norm: float = option(0.5, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
+    lr_end_fraction: float = option(1.0, "the learning rate decays linearly, once per update, to lr*this at the "
+                                         "end of the budget (0..1; 1: constant, 0: annealed to zero)",
+                                    at_least=0, at_most=1)
+    orthogonal_init: bool = option(False, "orthogonal weights, zero biases: hidden layers gain sqrt(2), the value "
+                                          "head 1, the policy head ppo.policy-head-gain (false: torch's default)")
+    policy_head_gain: float = option(0.01, "orthogonal_init: gain of the policy's last layer (> 0, e.g. 0.01: "
+                                           "near-uniform initial policy; 1: as large as the hidden layers)",
+                                     above=0, at_most=10)
 
     def __post_init__(self):
         check_ranges(self, "ppo.")

@@ -21,7 +21,7 @@ from common.networks import value_network
 from learner.onpolicy import OnPolicyTrainer, Piece
 from learner.returns import gae, normalize
 
-__all__ = ["ppo_clip_loss", "PPOTrainer"]
+__all__ = ["ppo_clip_loss", "orthogonal_init_", "PPOTrainer"]
 
 
 def ppo_clip_loss(logp: torch.Tensor, logp_old: torch.Tensor, advantages: torch.Tensor, clip: float) -> torch.Tensor:
@@ -31,6 +31,16 @@ def ppo_clip_loss(logp: torch.Tensor, logp_old: torch.Tensor, advantages: torch.
     return -torch.min(unclipped, clipped).mean()
 
 
+def orthogonal_init_(net: torch.nn.Module, head_gain: float) -> None:
+    """Orthogonal weights and zero biases (as in baselines' PPO): every Linear but the last gets gain
+    sqrt(2) (ReLU), the last ``head_gain`` (Andrychowicz et al. 2021: a policy head ~100x smaller
+    starts near-uniform and learns better; the value head uses 1)."""
+    linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    for i, layer in enumerate(linears):
+        torch.nn.init.orthogonal_(layer.weight, gain=head_gain if i == len(linears) - 1 else 2 ** 0.5)
+        torch.nn.init.zeros_(layer.bias)
+
+
 class PPOTrainer(OnPolicyTrainer):
     """Collects ``steps_per_update`` transitions of pieces, then several epochs of mini-batch SGD."""
 
@@ -38,12 +48,18 @@ class PPOTrainer(OnPolicyTrainer):
 
     @classmethod
     def from_run(cls, cfg, obs_shape, n_actions: int) -> "PPOTrainer":
-        return cls(obs_shape, n_actions, cfg.ppo, cfg.onpolicy, seed=cfg.seed)
+        return cls(obs_shape, n_actions, cfg.ppo, cfg.onpolicy, seed=cfg.seed, total_steps=cfg.steps)
 
-    def __init__(self, obs_shape, n_actions: int, cfg: PPOConfig, onpolicy: OnPolicyConfig, seed: int = 0):
+    def __init__(self, obs_shape, n_actions: int, cfg: PPOConfig, onpolicy: OnPolicyConfig, seed: int = 0,
+                 total_steps: int = 0):
         super().__init__(obs_shape, n_actions, cfg.hidden, onpolicy, seed)
         self.cfg = cfg
         self.value = value_network(obs_shape, cfg.hidden)
+        if cfg.orthogonal_init:
+            orthogonal_init_(self.policy, cfg.policy_head_gain)
+            orthogonal_init_(self.value, 1.0)
+        # the updates the budget holds, for lr_end_fraction (0: unknown, the rate stays constant)
+        self.total_updates = total_steps // cfg.steps_per_update
         self.params = list(self.policy.parameters()) + list(self.value.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5)
         self.pieces: list[Piece] = []
@@ -76,7 +92,17 @@ class PPOTrainer(OnPolicyTrainer):
                 ret.append(r)
         return torch.cat(adv), torch.cat(ret)
 
+    def learning_rate(self) -> float:
+        """lr decayed linearly from lr (update 0) to lr * lr_end_fraction (the budget's last update)."""
+        if self.cfg.lr_end_fraction == 1.0 or self.total_updates <= 0:
+            return self.cfg.lr
+        frac = min(1.0, self.updates / self.total_updates)
+        return self.cfg.lr * (1.0 - frac * (1.0 - self.cfg.lr_end_fraction))
+
     def update(self, pieces: list[Piece]) -> dict[str, float]:
+        lr = self.learning_rate()
+        for group in self.opt.param_groups:
+            group["lr"] = lr
         obs = torch.from_numpy(np.concatenate([p.obs[:-1] for p in pieces]))
         actions = torch.from_numpy(np.concatenate([p.actions for p in pieces]))
         logp_old = torch.from_numpy(np.concatenate([p.behaviour_logp for p in pieces]))
@@ -107,7 +133,7 @@ class PPOTrainer(OnPolicyTrainer):
         k = max(stats["k"], 1)
         return {"losses/policy_loss": stats["pg"] / k, "losses/value_loss": stats["v"] / k,
                 "losses/entropy": stats["ent"] / k, "losses/clipfrac": stats["clipfrac"] / k,
-                "charts/batch_steps": float(n)}
+                "charts/batch_steps": float(n), "losses/lr": lr}
 
     def insert_limit(self) -> int:
         """Just the transitions the batch still lacks (dropped stale pieces do not fill it)."""

@@ -190,3 +190,31 @@ def test_ppo_mini_batches_are_near_equal_none_tiny():
     _feed(trainer, _episode_msg(0, 0, 0, [1.0] * 65))
     assert trainer.train() == 1
     assert sizes == [65]  # 65 transitions with mini-batches of 64: one batch of 65, not 64 + 1
+
+
+def test_ppo_learning_rate_anneals_linearly_over_the_budget():
+    cfg = PPOConfig(hidden=(8,), steps_per_update=4, epochs=1, minibatch_size=4, lr=1e-3, lr_end_fraction=0.0)
+    trainer = PPOTrainer((4,), 2, cfg, OnPolicyConfig(), total_steps=16)  # 4 updates in the budget
+    assert trainer.total_updates == 4 and trainer.learning_rate() == pytest.approx(1e-3)
+    for k in range(3):
+        _feed(trainer, _episode_msg(0, k, k, [1.0] * 4))
+        assert trainer.train() == 1
+        assert trainer.metrics()["losses/lr"] == pytest.approx(1e-3 * (1 - k / 4))
+    assert trainer.opt.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5)
+    constant = PPOTrainer((4,), 2, PPOConfig(hidden=(8,), lr=1e-3), OnPolicyConfig(), total_steps=16)
+    constant.updates = 3
+    assert constant.learning_rate() == 1e-3
+
+
+def test_ppo_orthogonal_init_starts_near_uniform_with_a_small_policy_head():
+    cfg = PPOConfig(hidden=(16, 16), orthogonal_init=True, policy_head_gain=0.01)
+    trainer = PPOTrainer((4,), 3, cfg, OnPolicyConfig())
+    layers = [m for m in trainer.policy.modules() if isinstance(m, torch.nn.Linear)]
+    w = layers[1].weight.detach()
+    assert torch.allclose(w @ w.T, 2.0 * torch.eye(16), atol=1e-5)  # orthogonal rows, gain sqrt(2)
+    assert all(float(m.bias.detach().abs().max()) == 0.0 for m in layers)
+    assert float(layers[-1].weight.norm(dim=1).max()) == pytest.approx(0.01, rel=1e-4)
+    probs = torch.softmax(trainer.policy(torch.randn(64, 4)), dim=1)
+    assert float((probs - 1 / 3).abs().max()) < 0.02
+    value_head = [m for m in trainer.value.modules() if isinstance(m, torch.nn.Linear)][-1]
+    assert float(value_head.weight.norm()) == pytest.approx(1.0, rel=1e-4)
