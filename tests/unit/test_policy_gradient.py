@@ -213,8 +213,8 @@ def test_ppo_orthogonal_init_starts_near_uniform_with_a_small_policy_head():
     w = layers[1].weight.detach()
     assert torch.allclose(w @ w.T, 2.0 * torch.eye(16), atol=1e-5)  # orthogonal rows, gain sqrt(2)
     assert all(float(m.bias.detach().abs().max()) == 0.0 for m in layers)
-    assert float(layers[-1].weight.norm(dim=1).max()) == pytest.approx(0.01, rel=1e-4)
-    probs = torch.softmax(trainer.policy(torch.randn(64, 4)), dim=1)
+    assert float(layers[-1].weight.detach().norm(dim=1).max()) == pytest.approx(0.01, rel=1e-4)
+    probs = torch.softmax(trainer.policy(torch.randn(64, 4)).detach(), dim=1)
     assert float((probs - 1 / 3).abs().max()) < 0.02
     value_head = [m for m in trainer.value.modules() if isinstance(m, torch.nn.Linear)][-1]
     assert float(value_head.weight.norm()) == pytest.approx(1.0, rel=1e-4)
