@@ -217,4 +217,4 @@ def test_ppo_orthogonal_init_starts_near_uniform_with_a_small_policy_head():
     probs = torch.softmax(trainer.policy(torch.randn(64, 4)).detach(), dim=1)
     assert float((probs - 1 / 3).abs().max()) < 0.02
     value_head = [m for m in trainer.value.modules() if isinstance(m, torch.nn.Linear)][-1]
-    assert float(value_head.weight.norm()) == pytest.approx(1.0, rel=1e-4)
+    assert float(value_head.weight.detach().norm()) == pytest.approx(1.0, rel=1e-4)
