@@ -104,7 +104,11 @@ class QNetworks:
         discounts = torch.from_numpy(batch.discounts)
         stats = {}
         if self.td_grad is not None and cql_alpha == 0:
-            loss, q_mean = self.td_grad(obs, actions, rewards, next_obs, terminated, discounts, self.cfg.double)
+            next_q_target, next_q_online = self.td_grad.next_q(next_obs, self.cfg.double)
+            target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
+            q = self.td_grad(obs, actions, target)
+            loss = td_loss(q, actions, target, self.cfg.loss)
+            q_mean = q.mean()
         else:
             with torch.no_grad():
                 next_q_target = self.q_target(next_obs)

@@ -103,7 +103,8 @@ def layers_of(net: nn.Module) -> Layers | None:
 
 
 class TDGradient:
-    """Computes the TD loss and writes its gradient into the online network's ``.grad``.
+    """Writes the TD loss's gradient into the online network's ``.grad`` (the target and the loss's value are
+    ``learner.dqn.td_target`` and ``td_loss``, on :meth:`next_q` and the Q-values it returns).
 
     ``q`` and ``q_target`` are the online and target networks; they must have the shape
     :func:`layers_of` supports. The ``.grad`` tensors are allocated once and reused.
@@ -120,32 +121,23 @@ class TDGradient:
         self.grads = [torch.zeros_like(p) for p in self.params]
 
     @torch.no_grad()
-    def __call__(self, obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor, next_obs: torch.Tensor,
-                 terminated: torch.Tensor, discounts: torch.Tensor, double: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        """(loss, mean Q) of the batch; the gradient is left in the parameters' ``.grad``."""
-        next_q = self.target.forward(next_obs)
-        if double:
-            best = self.online.forward(next_obs).argmax(dim=1, keepdim=True)
-            next_value = next_q.gather(1, best).squeeze(1)
-        else:
-            next_value = next_q.max(dim=1).values
-        target = rewards + discounts * next_value * (~terminated).to(rewards.dtype)
+    def next_q(self, next_obs: torch.Tensor, double: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Q(x', .; theta_old), and Q(x', .; theta) for Double DQN: the inputs of ``td_target``."""
+        return self.target.forward(next_obs), self.online.forward(next_obs) if double else None
+
+    @torch.no_grad()
+    def __call__(self, obs: torch.Tensor, actions: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Q(x, .; theta) of the batch; the TD loss's gradient toward ``target`` is left in the parameters'
+        ``.grad``."""
         acts: list[torch.Tensor] = []
         q = self.online.forward(obs, keep=acts)
         rows = torch.arange(len(actions))
         diff = q[rows, actions] - target
         n = len(actions)
-        if self.loss == "huber":
-            small = diff.abs() < 1.0
-            loss = torch.where(small, 0.5 * diff * diff, diff.abs() - 0.5).mean()
-            dq = diff.clamp(-1.0, 1.0).div_(n)
-        else:
-            loss = (diff * diff).mean()
-            dq = diff.mul(2.0 / n)
         g = torch.zeros_like(q)
-        g[rows, actions] = dq
+        g[rows, actions] = diff.clamp_(-1.0, 1.0).div_(n) if self.loss == "huber" else diff.mul_(2.0 / n)
         for p, buf in zip(self.params, self.grads):
             if p.grad is not buf:
                 p.grad = buf
         self.online.backward(g, acts)
-        return loss, q.mean()
+        return q

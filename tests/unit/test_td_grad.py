@@ -47,7 +47,12 @@ def test_gradient_and_loss_equal_autograds(dueling, loss, double, hidden):
     for p in q.parameters():
         p.grad = None
 
-    got_loss, got_q = TDGradient(q, q_target, loss)(obs, actions, rewards, next_obs, terminated, discounts, double)
+    grad = TDGradient(q, q_target, loss)
+    next_target, next_online = grad.next_q(next_obs, double)
+    got_target = td_target(rewards, next_target, terminated, discounts, next_online)
+    torch.testing.assert_close(got_target, target)  # the hand-written forward passes give autograd's target
+    got_q_values = grad(obs, actions, got_target)
+    got_loss, got_q = td_loss(got_q_values, actions, got_target, loss), got_q_values.mean()
     assert float(got_loss) == pytest.approx(float(ref_loss.detach()), rel=1e-6)
     assert float(got_q) == pytest.approx(float(q_values.detach().mean()), rel=1e-5, abs=1e-7)
     for (name, p), ref in zip(q.named_parameters(), ref_grads):
