@@ -7,7 +7,8 @@ it; lanebus runs `lanebus train --algo dqn` with the same hyperparameters (its
 defaults) on this machine's cores. Both greedy policies then play the same
 fixed evaluation seeds. Needs `pip install stable-baselines3`.
 
-    python bench/sb3_side_by_side.py                   # 20k env steps each: about 12 minutes on 2 cores
+    python bench/sb3_side_by_side.py                   # 20k env steps each: about 5 minutes on 2 cores
+    python bench/sb3_side_by_side.py --seeds 0,1,2     # three training seeds of each, means across seeds
     python bench/sb3_side_by_side.py --steps 5000 --out /tmp/sb3
 """
 
@@ -45,7 +46,7 @@ def run_sb3(steps: int, seed: int, eval_seed: int, episodes: int) -> dict:
 
     torch.set_num_threads(1)
     env = make_env(EnvConfig(), seed=seed)
-    model = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), learning_rate=5e-4, buffer_size=15000,
+    model = DQN("MlpPolicy", env, policy_kwargs={"net_arch": [256, 256]}, learning_rate=5e-4, buffer_size=15000,
                 learning_starts=200, batch_size=32, gamma=0.8, train_freq=1, gradient_steps=1,
                 target_update_interval=50, exploration_fraction=0.1, exploration_final_eps=0.05, seed=seed,
                 device="cpu", verbose=0)
@@ -60,51 +61,90 @@ def run_sb3(steps: int, seed: int, eval_seed: int, episodes: int) -> dict:
 
 def run_lanebus(steps: int, seed: int, out: Path, episodes: int, actors: int, extra: list[str]) -> dict:
     cmd = [sys.executable, "-m", "deploy.cli", "train", "--algo", "dqn", "--steps", str(steps), "--seed", str(seed),
-           "--run", "lanebus-dqn", "--out", str(out), "--eval.episodes", str(episodes), "--quiet", *extra]
+           "--run", f"lanebus-dqn-s{seed}", "--out", str(out), "--eval.episodes", str(episodes), "--quiet", *extra]
     if actors:
         cmd += ["--actors", str(actors)]
     start = time.monotonic()
-    res = subprocess.run(cmd, capture_output=True, text=True)
+    res = subprocess.run(cmd, check=False, capture_output=True, text=True)
     wall = time.monotonic() - start
     if res.returncode != 0:
         raise SystemExit(f"lanebus train failed:\n{res.stderr[-3000:]}")
-    summary = json.loads(sorted(out.glob("lanebus-dqn-*/summary.json"))[-1].read_text())
+    summary = json.loads(max(out.glob(f"lanebus-dqn-s{seed}-*/summary.json")).read_text())
     summary["command_seconds"] = wall
     summary["actors"] = json.loads(RunFolder(summary["run_dir"]).config.read_text())["actors"]
     return summary
 
 
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    """Mean and standard error over training seeds (0 with one seed)."""
+    v = np.asarray(values, dtype=float)
+    return float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: give training seeds as integers, e.g. 0,1,2")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: give one or more distinct seeds, e.g. 0,1,2")
+    return seeds
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=20000, help="env steps of each training run (default: 20000)")
-    parser.add_argument("--seed", type=int, default=0, help="training seed of both (default: 0)")
+    parser.add_argument("--seeds", type=_seeds, default=[0], metavar="S,S,...",
+                        help="training seeds; each trains both, SB3 then lanebus, and the summary line compares "
+                             "their means over the seeds with standard errors across seeds (default: 0)")
     parser.add_argument("--episodes", type=int, default=30, help="evaluation episodes, seeds 10000+k (default: 30)")
     parser.add_argument("--actors", type=int, default=0, help="lanebus actors (default 0: one per core)")
-    parser.add_argument("--out", type=Path, default=Path("runs/sb3"), help="folder for lanebus's run folder")
+    parser.add_argument("--out", type=Path, default=Path("runs/sb3"), help="folder for lanebus's run folders")
     parser.add_argument("--lanebus-args", default="", metavar="FLAGS",
                         help="more `lanebus train` flags, one string (e.g. \"--eval.select-every 0\": keep the last "
                              "weights, as SB3 does, instead of scoring checkpoints while training)")
     args = parser.parse_args()
-    sb3 = run_sb3(args.steps, args.seed, 10_000, args.episodes)
-    print(f"sb3: trained in {sb3['train_seconds']:.0f} s", flush=True)
-    lb = run_lanebus(args.steps, args.seed, args.out, args.episodes, args.actors, shlex.split(args.lanebus_args))
-    by_name = {r["policy"]: r for r in lb["eval"]}
-    rows = [("lanebus dqn (greedy)", by_name["dqn (greedy)"], lb["train_seconds"]),
-            ("sb3 dqn (greedy)", sb3["eval"], sb3["train_seconds"])]
-    rows += [(name, by_name[name], None) for name in ("always-stay", "expert") if name in by_name]
+    runs = []
+    for seed in args.seeds:
+        sb3 = run_sb3(args.steps, seed, 10_000, args.episodes)
+        print(f"seed {seed}: sb3 trained in {sb3['train_seconds']:.0f} s", flush=True)
+        lb = run_lanebus(args.steps, seed, args.out, args.episodes, args.actors, shlex.split(args.lanebus_args))
+        print(f"seed {seed}: lanebus trained in {lb['train_seconds']:.0f} s", flush=True)
+        runs.append((seed, sb3, lb))
+    by_name = {r["policy"]: r for r in runs[-1][2]["eval"]}  # the references are the same for every seed
     print(f"\n{args.steps} env steps each, {args.episodes} fixed eval seeds; lanebus with "
-          f"{lb['actors']} actor processes\n")
-    print("| policy | mean return ± s.e. | crash rate | mean speed m/s | training wall time | env steps/s |")
-    print("|---|---|---|---|---|---|")
-    for name, r, wall in rows:
-        timing = f"{wall:.0f} s | {args.steps / wall:.0f}" if wall else " | "
-        print(f"| {name} | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
-              f"{r['mean_speed']:.2f} | {timing} |")
-    ratio = lb["train_seconds"] / sb3["train_seconds"]
-    diff = by_name["dqn (greedy)"]["mean_return"] - sb3["eval"]["mean_return"]
-    se = float(np.hypot(by_name["dqn (greedy)"]["stderr_return"], sb3["eval"]["stderr_return"]))
-    print(f"\nwall-time ratio lanebus / sb3: {ratio:.2f} (goal <= 0.5); return lanebus - sb3: {diff:+.2f} ± {se:.2f}")
-    (args.out / "sb3_side_by_side.json").write_text(json.dumps({"sb3": sb3, "lanebus": lb, "ratio": ratio}, indent=1))
+          f"{runs[-1][2]['actors']} actor processes\n")
+    print("| policy | training seed | mean return ± s.e. | crash rate | mean speed m/s | training wall time | "
+          "env steps/s |")
+    print("|---|---|---|---|---|---|---|")
+    for seed, sb3, lb in runs:
+        lb_eval = next(r for r in lb["eval"] if r["policy"] == "dqn (greedy)")
+        for name, r, wall in (("lanebus dqn (greedy)", lb_eval, lb["train_seconds"]),
+                              ("sb3 dqn (greedy)", sb3["eval"], sb3["train_seconds"])):
+            print(f"| {name} | {seed} | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
+                  f"{r['mean_speed']:.2f} | {wall:.0f} s | {args.steps / wall:.0f} |")
+    for name in ("always-stay", "expert"):
+        if name in by_name:
+            r = by_name[name]
+            print(f"| {name} | | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
+                  f"{r['mean_speed']:.2f} | | |")
+    lb_returns = [next(r for r in lb["eval"] if r["policy"] == "dqn (greedy)")["mean_return"] for _, _, lb in runs]
+    sb3_returns = [sb3["eval"]["mean_return"] for _, sb3, _ in runs]
+    ratio = sum(lb["train_seconds"] for *_, lb in runs) / sum(sb3["train_seconds"] for _, sb3, _ in runs)
+    if len(runs) > 1:
+        (lm, ls), (sm, ss) = _mean_se(lb_returns), _mean_se(sb3_returns)
+        diff, se = lm - sm, float(np.hypot(ls, ss))
+        print(f"\nover {len(runs)} training seeds: lanebus {lm:.2f} ± {ls:.2f}, sb3 {sm:.2f} ± {ss:.2f} "
+              f"(mean of the seeds' eval returns ± its standard error across seeds)")
+    else:
+        lb_eval = next(r for r in runs[0][2]["eval"] if r["policy"] == "dqn (greedy)")
+        diff = lb_eval["mean_return"] - runs[0][1]["eval"]["mean_return"]
+        se = float(np.hypot(lb_eval["stderr_return"], runs[0][1]["eval"]["stderr_return"]))
+    print(f"wall-time ratio lanebus / sb3 (all seeds' training time): {ratio:.2f} (goal <= 0.5); "
+          f"return lanebus - sb3: {diff:+.2f} ± {se:.2f} (goal >= 0)")
+    (args.out / "sb3_side_by_side.json").write_text(json.dumps(
+        {"runs": [{"seed": seed, "sb3": sb3, "lanebus": lb} for seed, sb3, lb in runs], "ratio": ratio,
+         "return_difference": diff, "return_difference_se": se}, indent=1))
     return 0
 
 

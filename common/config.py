@@ -37,9 +37,11 @@ class EnvConfig:
                           "cruise-controlled ego; 'stock' highway-env's own ego without cruise control",
                           choices=("mixed", "uniform", "stock"))
     observation: str = option("kinematics", "lane switching observation: 'kinematics' of the K closest cars, an "
-                              "'occupancy' grid, or 'lanes': the nearest car ahead and behind in the ego's lane "
-                              "and each lane beside it (gaps to 150 m, relative speeds)",
-                              choices=("kinematics", "occupancy", "lanes"))
+                              "'occupancy' grid, 'lanes': the nearest car ahead and behind in the ego's lane "
+                              "and each lane beside it (gaps to 150 m, relative speeds), 'road': the same for "
+                              "every lane of the road, leftmost first, with the ego's lane marked, or "
+                              "'kinematics+road': the kinematics and the road side by side in one vector",
+                              choices=("kinematics", "occupancy", "lanes", "road", "kinematics+road"))
     vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds "
                               "(the ego included)", at_least=1)
     actions: str = option("lateral", "lane switching actions: 'lateral' = left, stay, right; 'primitives' = "

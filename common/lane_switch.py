@@ -33,21 +33,23 @@ import numpy as np
 from highway_env import utils
 from gymnasium import spaces
 from highway_env.envs.common.action import DiscreteMetaAction
-from highway_env.envs.common.observation import ObservationType, observation_factory
+from highway_env.envs.common.observation import KinematicObservation, ObservationType, observation_factory
 from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
+from common.fast_observation import FastKinematicObservation
 from common.fast_sim import SIMS, FastSimulation
 from common.fast_vehicles import FAST_IDM_VEHICLE
 
-__all__ = ["CruiseControlVehicle", "LaneGapsObservation", "LaneSwitchEnv", "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES",
-           "StockHighwayEnv", "StockHighwayFastEnv",
-           "VARIANTS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
+__all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv",
+           "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES", "StockHighwayEnv", "StockHighwayFastEnv",
+           "VARIANTS", "OBSERVATIONS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
 
 VARIANTS = ("mixed", "uniform", "stock")
+OBSERVATIONS = ("kinematics", "occupancy", "lanes", "road", "kinematics+road")
 # Lane-change motion primitives: the lateral time constant of the steering controller [s].
 # highway-env's own is 0.6 s; 'aggressive' moves over about twice as fast, 'slow' about half as fast.
 PRIMITIVES = {"LANE_LEFT_AGGRESSIVE": ("LANE_LEFT", 0.3), "LANE_LEFT": ("LANE_LEFT", 0.6),
@@ -128,20 +130,24 @@ class CruiseLateralAction(DiscreteMetaAction):
 
 
 class LaneGapsObservation(ObservationType):
-    """For the ego's lane and the lanes left and right of it: is there a lane, and the nearest car ahead and
-    behind in it (gap, clipped at ``range_m`` and scaled to [0, 1]; speed relative to the ego, scaled by
-    ``speed_scale`` and clipped to [-1, 1]; a missing car reads as a full gap at the ego's speed); then the
-    ego's speed / 40 and its lateral offset from its lane's centre / lane width. 3 x 5 + 2 = 17 numbers.
+    """Per lane, is there one (or, with ``all_lanes``, is the ego in it) and the nearest car ahead and behind in
+    it (gap, clipped at ``range_m`` and scaled to [0, 1]; speed relative to the ego, scaled by ``speed_scale``
+    and clipped to [-1, 1]; a missing car reads as a full gap at the ego's speed); then the ego's speed / 40 and
+    its lateral offset from its lane's centre / lane width. 3 x 5 + 2 = 17 numbers.
+
+    The lanes are the ego's own and the two beside it ('lanes'), or, with ``all_lanes``, every lane of the road
+    from the leftmost ('road'), so a lane two over, which the expert weighs, is in view too. The ego's lane
+    and where it is heading (``all_lanes`` only: the target lane's offset, -1, 0 or 1) close the vector then.
 
     What a gap-accepting driver looks at: K-car kinematics often miss the slow car 100 m ahead.
     """
 
-    def __init__(self, env, range_m: float = 150.0, speed_scale: float = 20.0, **kwargs):
+    def __init__(self, env, range_m: float = 150.0, speed_scale: float = 20.0, all_lanes: bool = False, **kwargs):
         super().__init__(env)
-        self.range_m, self.speed_scale = range_m, speed_scale
+        self.range_m, self.speed_scale, self.all_lanes = range_m, speed_scale, all_lanes
 
     def space(self) -> spaces.Space:
-        return spaces.Box(low=-1.0, high=1.0, shape=(17,), dtype=np.float32)
+        return spaces.Box(low=-1.0, high=1.0, shape=(18 if self.all_lanes else 17,), dtype=np.float32)
 
     def _car(self, ego, lane, car, ahead: bool) -> list[float]:
         if car is None:
@@ -156,20 +162,42 @@ class LaneGapsObservation(ObservationType):
         network = ego.road.network
         road_from, road_to, lane_id = ego.lane_index
         n_lanes = len(network.all_side_lanes(ego.lane_index))
+        lanes = range(n_lanes) if self.all_lanes else (lane_id - 1, lane_id, lane_id + 1)
         features: list[float] = []
-        for offset in (-1, 0, 1):
-            lid = lane_id + offset
+        for lid in lanes:
             if not 0 <= lid < n_lanes:
                 features += [0.0, 1.0, 0.0, 1.0, 0.0]
                 continue
             index = (road_from, road_to, lid)
             front, rear = ego.road.neighbour_vehicles(ego, index)
             lane = network.get_lane(index)
-            features += [1.0] + self._car(ego, lane, front, True) + self._car(ego, lane, rear, False)
+            flag = float(lid == lane_id) if self.all_lanes else 1.0
+            features += [flag] + self._car(ego, lane, front, True) + self._car(ego, lane, rear, False)
         own = network.get_lane(ego.lane_index)
         lateral = own.local_coordinates(ego.position)[1] / own.width_at(own.local_coordinates(ego.position)[0])
         features += [float(np.clip(ego.speed / 40.0, -1.0, 1.0)), float(np.clip(lateral, -1.0, 1.0))]
+        if self.all_lanes:
+            target = getattr(ego, "target_lane_index", ego.lane_index)[2]
+            features.append(float(np.clip(target - lane_id, -1, 1)))
         return np.asarray(features, dtype=np.float32)
+
+
+class KinematicsRoadObservation(ObservationType):
+    """The K-car kinematics (flattened) followed by the 'road' lane gaps: the nearby cars' positions and
+    lateral speeds (a car starting to merge shows in its vy) and every lane's nearest cars out to 150 m."""
+
+    def __init__(self, env, kinematics: dict, road: dict, **kwargs):
+        super().__init__(env)
+        kinematics_type = FastKinematicObservation if env.config.get("sim") == "fast" else KinematicObservation
+        self.kinematics = kinematics_type(env, **kinematics)
+        self.road = LaneGapsObservation(env, all_lanes=True, **road)
+        self.size = int(np.prod(self.kinematics.space().shape)) + self.road.space().shape[0]
+
+    def space(self) -> spaces.Space:
+        return spaces.Box(low=-1.0, high=1.0, shape=(self.size,), dtype=np.float32)
+
+    def observe(self) -> np.ndarray:
+        return np.concatenate([np.asarray(self.kinematics.observe(), np.float32).ravel(), self.road.observe()])
 
 
 class _LaneSwitch:
@@ -180,6 +208,9 @@ class _LaneSwitch:
         if obs.get("type") == "LaneGaps":
             obs.pop("type")
             self.observation_type = LaneGapsObservation(self, **obs)
+        elif obs.get("type") == "KinematicsRoad":
+            obs.pop("type")
+            self.observation_type = KinematicsRoadObservation(self, **obs)
         else:
             self.observation_type = observation_factory(self, obs)
         self.observation_space = self.observation_type.space()
@@ -273,9 +304,12 @@ def _observation(observation: str, vehicles: int) -> dict:
             "features_range": {"vx": [-20, 20], "vy": [-20, 20]},
             "absolute": False,
         }
-    if observation == "lanes":
-        return {"type": "LaneGaps", "range_m": 150.0, "speed_scale": 20.0}
-    raise ValueError(f"observation={observation!r} is not valid; choose one of ['kinematics', 'occupancy', 'lanes']")
+    if observation == "kinematics+road":
+        kinematics = {k: v for k, v in _observation("kinematics", vehicles).items() if k != "type"}
+        return {"type": "KinematicsRoad", "kinematics": kinematics, "road": {"range_m": 150.0, "speed_scale": 20.0}}
+    if observation in ("lanes", "road"):
+        return {"type": "LaneGaps", "range_m": 150.0, "speed_scale": 20.0, "all_lanes": observation == "road"}
+    raise ValueError(f"observation={observation!r} is not valid; choose one of {list(OBSERVATIONS)}")
 
 
 def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:

@@ -144,3 +144,16 @@ def test_the_image_pins_torchs_cpu_build_and_runs_as_a_user():
         if line.startswith("COPY "):
             for source in line.split()[1:-1]:
                 assert (ROOT / source).exists(), source
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[2] / "deploy" / "configs").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
+    """A recipe the README points at must still parse into a RunConfig (no key renamed under it) and say
+    its own command line."""
+    from common.config import RunConfig
+    from common.options import from_dict, load_toml
+
+    cfg = from_dict(RunConfig, load_toml(path))
+    assert f"lanebus train --config deploy/configs/{path.name}" in path.read_text()
+    assert cfg.steps > 0 and cfg.algo in ("dqn", "reinforce", "ppo", "es", "hillclimb")

@@ -65,9 +65,11 @@ def test_whole_episodes_equal_stock_highway_env(actions):
 
 
 @pytest.mark.parametrize("cfg", [EnvConfig(variant="uniform"), EnvConfig(variant="stock"),
-                                 EnvConfig(observation="lanes"), EnvConfig(observation="occupancy"),
+                                 EnvConfig(observation="lanes"), EnvConfig(observation="road"),
+                                 EnvConfig(observation="kinematics+road"), EnvConfig(observation="occupancy"),
                                  EnvConfig(base="highway-v0", duration=12), EnvConfig(vehicles=10, cars=50)],
-                         ids=["uniform", "stock", "lanes", "occupancy", "highway-v0", "K10-50cars"])
+                         ids=["uniform", "stock", "lanes", "road", "kinematics+road", "occupancy", "highway-v0",
+                              "K10-50cars"])
 def test_the_other_variants_and_observations_equal_stock(cfg):
     length, _ = _episode_pair(cfg, 8, 0.1)
     assert length >= 5

@@ -127,3 +127,42 @@ def test_the_lanes_observation_by_hand():
         exists = 0 <= lane_id + offset < 3
         assert row.tolist() == pytest.approx([float(exists), 1.0, 0.0, 1.0, 0.0])  # no car: a free lane
     assert obs[15] == pytest.approx(ego.speed / 40, abs=1e-3) and abs(obs[16]) < 0.05
+
+
+def test_the_road_observation_by_hand():
+    """Every lane, leftmost first, the ego's marked: a slow car 60 m ahead two lanes over is in view."""
+    env = make_env(EnvConfig(observation="road", cars=1), seed=0)
+    env.reset(seed=1)
+    road, ego = env.unwrapped.road, env.unwrapped.vehicle
+    ego_lane = ego.lane_index[2]
+    far = 0 if ego_lane == 2 else 2  # a lane the ego is not beside only when it is in an outer lane
+    far_index = (*ego.lane_index[:2], far)
+    lane = road.network.get_lane(far_index)
+    s, _ = lane.local_coordinates(ego.position)
+    slow, behind = ego.create_from(ego), ego.create_from(ego)
+    slow.position, slow.speed = lane.position(s + 60.0, 0.0), ego.speed - 8.0
+    slow.lane_index = far_index
+    behind.position, behind.speed = lane.position(s - 30.0, 0.0), ego.speed + 4.0
+    behind.lane_index = far_index
+    road.vehicles = [ego, slow, behind]
+    obs = env.unwrapped.observation_type.observe()
+    assert obs.shape == (18,) and env.observation_space.shape == (18,)
+    rows = obs[:15].reshape(3, 5)
+    assert rows[:, 0].tolist() == [float(i == ego_lane) for i in range(3)]
+    assert rows[far].tolist() == pytest.approx([0.0, 60 / 150, -8 / 20, 30 / 150, 4 / 20], abs=1e-3)
+    for i in set(range(3)) - {far}:
+        assert rows[i, 1:].tolist() == pytest.approx([1.0, 0.0, 1.0, 0.0])  # no car: a free lane
+    assert obs[15] == pytest.approx(ego.speed / 40, abs=1e-3) and abs(obs[16]) < 0.05
+    assert obs[17] == 0.0  # not changing lanes
+    ego.act("LANE_LEFT" if ego_lane > 0 else "LANE_RIGHT")
+    assert env.unwrapped.observation_type.observe()[17] == (-1.0 if ego_lane > 0 else 1.0)
+
+
+def test_kinematics_and_road_together_are_each_observation_side_by_side():
+    cfgs = {name: EnvConfig(observation=name) for name in ("kinematics", "road", "kinematics+road")}
+    envs = {name: make_env(cfg, seed=0) for name, cfg in cfgs.items()}
+    assert envs["kinematics+road"].observation_space.shape == (5 * 5 + 18,)
+    obs = {name: env.reset(seed=4)[0] for name, env in envs.items()}
+    for action in (0, 1, 2, 2, 1):
+        assert np.array_equal(obs["kinematics+road"], np.concatenate([obs["kinematics"].ravel(), obs["road"]]))
+        obs = {name: env.step(action)[0] for name, env in envs.items()}
