@@ -21,21 +21,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 
 from actors.evaluate import play_episode, policy_by_name, summarize
 from common.config import RunConfig
 from common.envs import make_env
 from common.options import from_dict
 from common.weights import load_checkpoint
+from learner.resume import ResumeState
 
+# the acting network's name in each trainer's resume state (learner/dqn.py, learner/onpolicy.py parts())
 ACTING = {"dqn": "q", "reinforce": "policy", "ppo": "policy"}
-
-
-def last_weights(run: Path, algo: str) -> dict[str, torch.Tensor]:
-    prefix = f"{ACTING[algo]}/"
-    tensors = load_file(str(run / "resume.safetensors"))
-    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
 
 
 def compare_run(run: Path, episodes: int | None) -> dict:
@@ -49,7 +44,7 @@ def compare_run(run: Path, episodes: int | None) -> dict:
     n = episodes or cfg.eval.episodes
     seeds = [cfg.eval.seed + k for k in range(n)]
     kept = summarize("kept", [play_episode(env, policy, s) for s in seeds])
-    policy.net.load_state_dict(last_weights(run, cfg.algo))
+    ResumeState.load(run / "resume.safetensors").load_module(ACTING[cfg.algo], policy.net)
     last = summarize("last", [play_episode(env, policy, s) for s in seeds])
     return {"run": run.name, "selected": meta.get("selected", "?"), "kept_updates": meta.get("selected_updates"),
             "updates": meta.get("updates"), "kept": kept, "last": last}

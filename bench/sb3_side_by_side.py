@@ -75,6 +75,11 @@ def run_lanebus(steps: int, seed: int, out: Path, episodes: int, actors: int, ex
     return summary
 
 
+def _greedy(lanebus_summary: dict) -> dict:
+    """lanebus's greedy-policy row of its run's evaluation."""
+    return next(r for r in lanebus_summary["eval"] if r["policy"] == "dqn (greedy)")
+
+
 def _mean_se(values: list[float]) -> tuple[float, float]:
     """Mean and standard error over training seeds (0 with one seed)."""
     v = np.asarray(values, dtype=float)
@@ -118,8 +123,7 @@ def main() -> int:
           "env steps/s |")
     print("|---|---|---|---|---|---|---|")
     for seed, sb3, lb in runs:
-        lb_eval = next(r for r in lb["eval"] if r["policy"] == "dqn (greedy)")
-        for name, r, wall in (("lanebus dqn (greedy)", lb_eval, lb["train_seconds"]),
+        for name, r, wall in (("lanebus dqn (greedy)", _greedy(lb), lb["train_seconds"]),
                               ("sb3 dqn (greedy)", sb3["eval"], sb3["train_seconds"])):
             print(f"| {name} | {seed} | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
                   f"{r['mean_speed']:.2f} | {wall:.0f} s | {args.steps / wall:.0f} |")
@@ -128,7 +132,7 @@ def main() -> int:
             r = by_name[name]
             print(f"| {name} | | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
                   f"{r['mean_speed']:.2f} | | |")
-    lb_returns = [next(r for r in lb["eval"] if r["policy"] == "dqn (greedy)")["mean_return"] for _, _, lb in runs]
+    lb_returns = [_greedy(lb)["mean_return"] for _, _, lb in runs]
     sb3_returns = [sb3["eval"]["mean_return"] for _, sb3, _ in runs]
     ratio = sum(lb["train_seconds"] for *_, lb in runs) / sum(sb3["train_seconds"] for _, sb3, _ in runs)
     if len(runs) > 1:
@@ -137,7 +141,7 @@ def main() -> int:
         print(f"\nover {len(runs)} training seeds: lanebus {lm:.2f} ± {ls:.2f}, sb3 {sm:.2f} ± {ss:.2f} "
               f"(mean of the seeds' eval returns ± its standard error across seeds)")
     else:
-        lb_eval = next(r for r in runs[0][2]["eval"] if r["policy"] == "dqn (greedy)")
+        lb_eval = _greedy(runs[0][2])
         diff = lb_eval["mean_return"] - runs[0][1]["eval"]["mean_return"]
         se = float(np.hypot(lb_eval["stderr_return"], runs[0][1]["eval"]["stderr_return"]))
     print(f"wall-time ratio lanebus / sb3 (all seeds' training time): {ratio:.2f} (goal <= 0.5); "

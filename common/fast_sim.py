@@ -15,9 +15,14 @@ from highway_env.envs.common.observation import KinematicObservation
 from common.fast_observation import FastKinematicObservation
 from common.fast_road import FastRoad
 
-__all__ = ["SIMS", "FastSimulation"]
+__all__ = ["SIMS", "FastSimulation", "kinematics_type"]
 
 SIMS = ("fast", "stock")
+
+
+def kinematics_type(config: dict) -> type[KinematicObservation]:
+    """The kinematics observation class of an env config: the pandas-free one under ``sim == 'fast'``."""
+    return FastKinematicObservation if config.get("sim", "stock") == "fast" else KinematicObservation
 
 
 class FastSimulation:
@@ -35,5 +40,5 @@ class FastSimulation:
         super().define_spaces()
         if self._fast_sim() and type(self.observation_type) is KinematicObservation:
             options = {k: v for k, v in self.config["observation"].items() if k != "type"}
-            self.observation_type = FastKinematicObservation(self, **options)
+            self.observation_type = kinematics_type(self.config)(self, **options)
             self.observation_space = self.observation_type.space()

@@ -33,15 +33,14 @@ import numpy as np
 from highway_env import utils
 from gymnasium import spaces
 from highway_env.envs.common.action import DiscreteMetaAction
-from highway_env.envs.common.observation import KinematicObservation, ObservationType, observation_factory
+from highway_env.envs.common.observation import ObservationType, observation_factory
 from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
-from common.fast_observation import FastKinematicObservation
-from common.fast_sim import SIMS, FastSimulation
+from common.fast_sim import SIMS, FastSimulation, kinematics_type
 from common.fast_vehicles import FAST_IDM_VEHICLE
 
 __all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv",
@@ -188,8 +187,7 @@ class KinematicsRoadObservation(ObservationType):
 
     def __init__(self, env, kinematics: dict, road: dict, **kwargs):
         super().__init__(env)
-        kinematics_type = FastKinematicObservation if env.config.get("sim") == "fast" else KinematicObservation
-        self.kinematics = kinematics_type(env, **kinematics)
+        self.kinematics = kinematics_type(env.config)(env, **kinematics)
         self.road = LaneGapsObservation(env, all_lanes=True, **road)
         self.size = int(np.prod(self.kinematics.space().shape)) + self.road.space().shape[0]
 
@@ -282,6 +280,9 @@ class StockHighwayFastEnv(FastSimulation, HighwayEnvFast):
     """Variant 'stock' on highway-fast-v0."""
 
 
+_LANE_GAPS = {"range_m": 150.0, "speed_scale": 20.0}  # the 'lanes' and 'road' observations' gap and speed scales
+
+
 def _observation(observation: str, vehicles: int) -> dict:
     if observation == "kinematics":
         return {
@@ -306,9 +307,9 @@ def _observation(observation: str, vehicles: int) -> dict:
         }
     if observation == "kinematics+road":
         kinematics = {k: v for k, v in _observation("kinematics", vehicles).items() if k != "type"}
-        return {"type": "KinematicsRoad", "kinematics": kinematics, "road": {"range_m": 150.0, "speed_scale": 20.0}}
+        return {"type": "KinematicsRoad", "kinematics": kinematics, "road": dict(_LANE_GAPS)}
     if observation in ("lanes", "road"):
-        return {"type": "LaneGaps", "range_m": 150.0, "speed_scale": 20.0, "all_lanes": observation == "road"}
+        return {"type": "LaneGaps", **_LANE_GAPS, "all_lanes": observation == "road"}
     raise ValueError(f"observation={observation!r} is not valid; choose one of {list(OBSERVATIONS)}")
 
 
