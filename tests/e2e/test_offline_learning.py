@@ -12,14 +12,19 @@ from .cartpole_run import start_run
 from common.archive import read_messages
 
 
+UPDATES = 12000
+
+
 @pytest.mark.slow
 def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     online = start_run(tmp_path / "online", endpoint, "src")
     _, err = online.communicate(timeout=600)
     assert online.returncode == 0, err[-3000:]
     (source,) = (tmp_path / "online").glob("src-*")
+    # 12000 updates and 10 evaluation episodes: the archive differs from run to run (asynchronous actors), and
+    # over five archives 6000 updates scored 139-466 on 20 episodes, 12000 updates 321-469
     res = subprocess.run([sys.executable, "-m", "deploy.cli", "learn", "--from", str(source), "--offline.updates",
-                          "6000", "--out", str(tmp_path / "offline"), "--quiet"],
+                          str(UPDATES), "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-4000:]
     (run_dir,) = (tmp_path / "offline").glob("src-offline-*")
@@ -31,7 +36,7 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     print("offline cql:", trained["mean_return"], "online:", json.loads((source / "summary.json").read_text())["eval"][0]["mean_return"])
     assert trained["mean_return"] >= 150, summary["eval"]  # random 22, constants 9.5
     logged = [m for m in read_messages(run_dir / "archive.mcap") if m.type_name == "Metrics"]
-    assert len(logged) == 6000 // 500 and (run_dir / "checkpoint.safetensors").is_file()
+    assert len(logged) == UPDATES // 500 and (run_dir / "checkpoint.safetensors").is_file()
 
 
 def test_learn_names_a_missing_archive(tmp_path):
