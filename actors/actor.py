@@ -12,6 +12,9 @@ weights, reset with seeds ``score_seed + k`` and marked ``score_episode = k + 1`
 to its own episodes (the next reset seeded from its env's RNG, so the seeded resets do not
 repeat its later episodes) and to the newest weights.
 
+With ``masked`` (env.mask_no_ops) the policy chooses among the actions the env's mask allows in each
+state, and every piece carries those T+1 masks (``Rollout.action_masks``).
+
     actor = Actor(env, policy, sink=send, weights=latest_weights, actor_id=0, unroll=8)  # on_weights(msg): after a load
     while not stopping():
         actor.step()
@@ -25,7 +28,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from common.envs import crashed
+from common.envs import action_mask, crashed
 from common.wire import Rollout, from_numpy
 
 __all__ = ["Actor", "EpisodeStats", "WeightsSource"]
@@ -48,8 +51,10 @@ class EpisodeStats:
 class Actor:
     def __init__(self, env, policy, sink: Callable[[Rollout], None], weights: WeightsSource | None,
                  actor_id: int = 0, unroll: int = 8, on_episode: Callable[[EpisodeStats], None] | None = None,
-                 on_weights: Callable[[object], None] | None = None, scoring: Callable[[], object] | None = None):
+                 on_weights: Callable[[object], None] | None = None, scoring: Callable[[], object] | None = None,
+                 masked: bool = False):
         self.env, self.policy, self.sink, self.weights = env, policy, sink, weights
+        self.masked = masked
         self.actor_id, self.unroll, self.on_episode, self.on_weights = actor_id, unroll, on_episode, on_weights
         self.scoring = scoring
         self._score = None  # the selection request being played, and which of its episodes
@@ -63,13 +68,18 @@ class Actor:
         # where the step time goes (seconds): the env's step and reset, the policy, building and sending pieces
         self.env_s = self.policy_s = self.send_s = 0.0
         self._obs, _ = env.reset()
+        self._mask = self._current_mask()
         self._episode_return = 0.0
         self._episode_len = 0
         self._start_piece()
 
+    def _current_mask(self) -> np.ndarray | None:
+        return action_mask(self.env) if self.masked else None
+
     def _start_piece(self) -> None:
         self._piece_offset = self._episode_len
         self._obs_buf = [np.asarray(self._obs, dtype=np.float32)]
+        self._mask_buf = [self._mask]
         self._act_buf: list[int] = []
         self._rew_buf: list[float] = []
         self._logp_buf: list[float] = []
@@ -97,10 +107,12 @@ class Actor:
         t0 = time.perf_counter()
         if not self._act_buf:  # a piece's first step: the newest weights act for all of it
             self._switch_weights()
+        mask = self._mask_buf[-1]
+        extra = {} if mask is None else {"mask": mask}
         if self._score is not None:
-            action, logp = self.policy.greedy(self._obs_buf[-1]), 0.0
+            action, logp = self.policy.greedy(self._obs_buf[-1], **extra), 0.0
         else:
-            action, logp = self.policy.select_action(self._obs_buf[-1])
+            action, logp = self.policy.select_action(self._obs_buf[-1], **extra)
         t1 = time.perf_counter()
         obs, reward, terminated, truncated, info = self.env.step(action)
         t2 = time.perf_counter()
@@ -110,7 +122,9 @@ class Actor:
         self._episode_return += float(reward)
         self._episode_len += 1
         self._obs = obs
+        self._mask = self._current_mask()
         self._obs_buf.append(np.asarray(obs, dtype=np.float32))
+        self._mask_buf.append(self._mask)
         self._act_buf.append(action)
         self._rew_buf.append(float(reward))
         self._logp_buf.append(logp)
@@ -127,6 +141,7 @@ class Actor:
             self._episode_return, self._episode_len = 0.0, 0
             t3 = time.perf_counter()
             self._obs, _ = self.env.reset(seed=self._next_reset_seed())
+            self._mask = self._current_mask()
             self.env_s += time.perf_counter() - t3
         if done or full:
             self._start_piece()
@@ -159,6 +174,8 @@ class Actor:
             crashed=crash, wall_time=time.time(), actor_env_steps=self.env_steps, actor_epoch=self.epoch,
             score_episode=self._score_k + 1 if self._score is not None else 0,
         )
+        if self.masked:
+            msg.action_masks.CopyFrom(from_numpy(np.stack(self._mask_buf).astype(np.uint8)))
         self.seq += 1
         self._act_buf, self._rew_buf, self._logp_buf = [], [], []
         self.sink(msg)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from actors.policies import ConstantPolicy, RandomPolicy, behaviour_policy
+from actors.policies import ConstantPolicy, EnvMasked, RandomPolicy, behaviour_policy
 from common.config import RunConfig
 from common.envs import crashed, env_spec, make_env
 from common.options import from_dict, to_dict
@@ -94,7 +94,7 @@ def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
     obs_shape, n_actions = env_spec(env)
     policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.eval.seed, greedy=True)
     policy.net.load_state_dict(state)
-    return policy
+    return EnvMasked(policy, env) if cfg.env.mask_no_ops else policy
 
 
 def reference_specs(env) -> list[tuple[str, tuple]]:

@@ -210,7 +210,8 @@ class RolloutActor(ActorRole):
             self.policy.steps = max(self.policy.steps, int(credit.inserted) // auto_actor_count(self.cfg.actors))
         self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
                            unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights,
-                           scoring=self.weights.take_request if hasattr(self.policy, "greedy") else None)
+                           scoring=self.weights.take_request if hasattr(self.policy, "greedy") else None,
+                           masked=self.cfg.env.mask_no_ops)
         while not self.stop.is_set():
             if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
                 self.gate.wait(self.stop)

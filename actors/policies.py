@@ -1,5 +1,8 @@
 """Behaviour policies: ``select_action(obs) -> (action, log_prob)`` and ``load(weights)``.
 
+The learned ones also take ``mask`` (bools, one per action; env.mask_no_ops): they then choose only
+among the allowed actions, and the log-probability is that of the masked distribution.
+
     >>> pol = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.0), seed=0)
     >>> a, logp = pol.select_action(np.zeros(4, np.float32)); logp
     0.0
@@ -14,10 +17,12 @@ import torch
 
 from actors.exploration import Constant
 from common.algorithms import algorithm, hidden_sizes
-from common.networks import policy_network, q_network
+from common.envs import action_mask
+from common.networks import masked_logits, policy_network, q_network
 from common.weights import load_into
 
-__all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "behaviour_policy"]
+__all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "EnvMasked",
+           "behaviour_policy"]
 
 
 class EpsilonGreedyPolicy:
@@ -34,16 +39,17 @@ class EpsilonGreedyPolicy:
         self.version = int(weights.version)
 
     @torch.no_grad()
-    def greedy(self, obs: np.ndarray) -> int:
-        q = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))
-        return int(q.argmax(dim=1).item())
+    def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> int:
+        q = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
+        return int(masked_logits(q, mask).argmax().item())
 
-    def select_action(self, obs: np.ndarray) -> tuple[int, float]:
+    def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
         eps = float(self.epsilon(self.steps))
         self.steps += 1
-        greedy = self.greedy(obs)
-        action = int(self.rng.integers(self.n_actions)) if self.rng.random() < eps else greedy
-        p = eps / self.n_actions + (1.0 - eps) * (action == greedy)
+        greedy = self.greedy(obs, mask)
+        allowed = np.flatnonzero(mask) if mask is not None else np.arange(self.n_actions)
+        action = int(allowed[self.rng.integers(len(allowed))]) if self.rng.random() < eps else greedy
+        p = eps / len(allowed) + (1.0 - eps) * (action == greedy)
         return action, math.log(p)
 
 
@@ -60,8 +66,8 @@ class SoftmaxPolicy:
         self.version = int(weights.version)
 
     @torch.no_grad()
-    def select_action(self, obs: np.ndarray) -> tuple[int, float]:
-        logits = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
+    def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
+        logits = masked_logits(self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0], mask)
         logp = torch.log_softmax(logits, dim=0)
         if self.greedy_mode:
             action = int(logits.argmax().item())
@@ -92,6 +98,18 @@ class RandomPolicy:
 
     def select_action(self, obs) -> tuple[int, float]:
         return int(self.rng.integers(self.n_actions)), -math.log(self.n_actions)
+
+
+class EnvMasked:
+    """A learned policy that reads its action mask from the env it plays (evaluation and videos of a run
+    trained with env.mask_no_ops): ``select_action(obs)`` as every policy's."""
+
+    def __init__(self, policy, env):
+        self.policy, self.env, self.net = policy, env, getattr(policy, "net", None)
+        self.version = getattr(policy, "version", 0)
+
+    def select_action(self, obs) -> tuple[int, float]:
+        return self.policy.select_action(obs, action_mask(self.env))
 
 
 def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed: int = 0, greedy: bool = False):

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from actors.evaluate import play_episode
-from actors.policies import behaviour_policy
+from actors.policies import EnvMasked, behaviour_policy
 from actors.actor_role import ActorRole, fetch_weights
 from common import keys, perturbation, wire
 from common.algorithms import algorithm
@@ -86,6 +86,7 @@ class SearchActor(ActorRole):
         self.env = make_env(cfg.env, seed=cfg.seed + 1000 * (self.ident + 1))
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + self.ident, greedy=True)
+        self.player = EnvMasked(self.policy, self.env) if cfg.env.mask_no_ops else self.policy
         self.reference = {k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}
         sc, alg = cfg.search, algorithm(cfg.algo)
         self.expected = {"population": sc.population, "sigma": float(np.float32(sc.sigma)),
@@ -145,7 +146,7 @@ class SearchActor(ActorRole):
                 break
             perturbation.load_flat(self.policy.net, perturbation.candidate(self.theta, gen.base_seed + k, sign,
                                                                            gen.sigma))
-            ret, steps, any_crash = score(self.env, self.policy, seeds)
+            ret, steps, any_crash = score(self.env, self.player, seeds)
             self.fitness_pub.put(wire.encode(wire.Fitness(
                 actor_id=self.ident, generation=done, perturbation=k, sign=sign, episode_return=ret,
                 env_steps=steps, seq=self.seq, wall_time=time.time(), crashed=any_crash)))

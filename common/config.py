@@ -16,10 +16,12 @@ from dataclasses import dataclass
 from common.algorithms import ALGORITHMS, algo_help, algorithm
 from common.options import ConfigError, check_ranges, option
 
-__all__ = ["DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
+__all__ = ["LANE_SWITCH_ID", "DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig", "PPOConfig",
            "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig", "CollectConfig",
            "RunConfig", "HostConfig", "LOCAL_ROLES", "parse_cores", "format_cores", "auto_actor_count", "check_actor_count", "machine_actor_limit", "ConfigError"]
 
+# lanebus's lane-switching env (registered with gymnasium by common/envs.py)
+LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 # mixed traffic's preferred speeds [m/s], (weight, low, high) per band: trucks, ordinary traffic, fast cars
 DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
@@ -30,7 +32,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
 class EnvConfig:
     """The env; every field after ``id`` is a lane-switching option (README: "The lane-switching task")."""
 
-    id: str = option("lanebus/LaneSwitch-v0", "gymnasium env id (any registered id, e.g. CartPole-v1)",
+    id: str = option(LANE_SWITCH_ID, "gymnasium env id (any registered id, e.g. CartPole-v1)",
                      flag="--env")
     variant: str = option("mixed", "lane switching: 'mixed' traffic of slow, middle and fast cars with lanebus's "
                           "speed reward (the task); 'uniform' highway-env's stock traffic and reward with the "
@@ -62,6 +64,10 @@ class EnvConfig:
     set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]", above=0, at_most=40)
     crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)", at_least=0)
     lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun", at_least=0)
+    mask_no_ops: bool = option(False, "lane switching: the policy chooses only among actions that do something "
+                                      "(no lane change toward a side with no lane, which is 'stay' under another "
+                                      "name); the masks travel in the rollouts and PPO, REINFORCE, ES and "
+                                      "hill-climbing apply them (not DQN)")
 
     def __post_init__(self):
         bands = self.traffic_speeds
@@ -70,6 +76,9 @@ class EnvConfig:
             raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
                               "weight > 0 and 0 < low <= high")
         check_ranges(self, "env.")
+        if self.mask_no_ops and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
+            raise ConfigError(f"env.mask_no_ops is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, "
+                              f"env.variant 'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
         if self.variant == "stock" and self.actions == "primitives":
             raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "
                               "'mixed' or 'uniform', not 'stock'")
@@ -316,6 +325,9 @@ class RunConfig:
 
     def __post_init__(self):
         check_ranges(self)
+        if self.env.mask_no_ops and algorithm(self.algo).acting == "epsilon-greedy":
+            raise ConfigError(f"env.mask_no_ops is for the policy learners (ppo, reinforce, hillclimb, es): "
+                              f"{self.algo}'s targets take the max over every action, masked ones included")
         if self.eval.select_by == "actors" and algorithm(self.algo).acting != "epsilon-greedy":
             raise ConfigError(f"eval.select_by='actors' is for DQN (its actors can act greedily and its replay "
                               f"takes their episodes); algo={self.algo!r}: choose 'learner' or 'auto'")

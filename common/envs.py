@@ -17,11 +17,10 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 
-from common.config import EnvConfig
+from common.config import LANE_SWITCH_ID, EnvConfig
 
-__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "crashed"]
+__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "action_mask", "crashed"]
 
-LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 
 
 def _make_lane_switch(render_mode=None, **options):
@@ -69,6 +68,16 @@ def stay_action(env: gym.Env) -> int | None:
     action_type = getattr(env.unwrapped, "action_type", None)
     indexes = getattr(action_type, "actions_indexes", None)
     return int(indexes["IDLE"]) if indexes and "IDLE" in indexes else None
+
+
+def action_mask(env: gym.Env) -> np.ndarray:
+    """Which actions do something in the env's current state (bools, one per action): lane switching's
+    :meth:`action_mask` (no lane change toward a side with no lane). ValueError for an env that has none."""
+    fn = getattr(env.unwrapped, "action_mask", None)
+    if fn is None:
+        raise ValueError(f"env {env.spec.id if env.spec else env!r} has no action masks (env.mask_no_ops is for "
+                         f"{LANE_SWITCH_ID} with env.variant 'mixed' or 'uniform')")
+    return np.asarray(fn(), dtype=bool)
 
 
 def crashed(info: dict) -> bool:

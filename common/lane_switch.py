@@ -45,7 +45,8 @@ from common.fast_vehicles import FAST_IDM_VEHICLE
 
 __all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv",
            "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES", "StockHighwayEnv", "StockHighwayFastEnv",
-           "VARIANTS", "OBSERVATIONS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward"]
+           "VARIANTS", "OBSERVATIONS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward",
+           "no_op_mask"]
 
 VARIANTS = ("mixed", "uniform", "stock")
 OBSERVATIONS = ("kinematics", "occupancy", "lanes", "road", "kinematics+road")
@@ -70,6 +71,21 @@ def lane_switch_reward(speed: float, set_speed: float, crashed: bool, changed: b
     """r = min(v, v_set)/v_set - crash_penalty*crashed - lane_change_cost*changed (v below 0 counts as 0)."""
     progress = min(max(speed, 0.0), set_speed) / set_speed
     return progress - crash_penalty * float(crashed) - lane_change_cost * float(changed)
+
+
+def no_op_mask(vehicle, actions: dict[int, str]) -> np.ndarray:
+    """Per action index, 1 if the action does something, 0 for a lane change toward a side with no lane
+    (any left in the leftmost lane, any right in the rightmost): there highway-env keeps the target lane,
+    so the action is 'stay' under another name. Counted from the lane the ego is heading to, as
+    highway-env counts a lane change."""
+    _from, _to, lane = vehicle.target_lane_index
+    last = len(vehicle.road.network.graph[_from][_to]) - 1
+    mask = np.ones(len(actions), dtype=np.uint8)
+    for index, name in actions.items():
+        side = PRIMITIVES.get(name, (name, None))[0]
+        if (side == "LANE_LEFT" and lane == 0) or (side == "LANE_RIGHT" and lane == last):
+            mask[index] = 0
+    return mask
 
 
 class CruiseControlVehicle(MDPVehicle):
@@ -261,7 +277,12 @@ class _LaneSwitch:
         info = super()._info(obs, action)
         info["lane_change"] = self._lane_changed()
         info["lane"] = int(self.vehicle.lane_index[2])
+        info["action_mask"] = self.action_mask()
         return info
+
+    def action_mask(self) -> np.ndarray:
+        """1 for each action that does something now (:func:`no_op_mask`)."""
+        return no_op_mask(self.vehicle, self.action_type.actions)
 
 
 class LaneSwitchEnv(FastSimulation, _LaneSwitch, HighwayEnv):

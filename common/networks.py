@@ -12,7 +12,10 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "set_single_thread"]
+__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "set_single_thread", "masked_logits"]
+
+# what a ruled-out action's logit becomes: exp() of it is 0 and 0 * it is 0 (with -inf the entropy would be NaN)
+MASKED_LOGIT = -1e9
 
 
 def set_single_thread() -> None:
@@ -22,6 +25,14 @@ def set_single_thread() -> None:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set once in this process
         pass
+
+
+def masked_logits(logits: torch.Tensor, mask) -> torch.Tensor:
+    """``logits`` with the actions ``mask`` rules out (False/0; the mask has the logits' shape, or a batch
+    of them) set to MASKED_LOGIT, so softmax gives them probability 0; ``mask`` None: unchanged."""
+    if mask is None:
+        return logits
+    return logits.masked_fill(~torch.as_tensor(mask, dtype=torch.bool), MASKED_LOGIT)
 
 
 def mlp(obs_shape: tuple[int, ...], out_dim: int, hidden: tuple[int, ...] = (256, 256)) -> nn.Sequential:

@@ -58,11 +58,12 @@ class RolloutLimits:
     actors: int             # actor ids are 0..actors-1 (the launcher assigns them)
     piece_steps: int        # the most transitions one piece may hold
     episode_steps: int      # the most steps an episode may have
+    masks: bool | None = None  # pieces must carry action masks (True), must not (False), or either (None)
 
     @classmethod
     def for_run(cls, cfg, obs_shape, n_actions: int, episode_steps: int, unroll: int) -> "RolloutLimits":
         return cls(tuple(obs_shape), int(n_actions), accepted_actor_ids(cfg),
-                   unroll if unroll > 0 else episode_steps, episode_steps)
+                   unroll if unroll > 0 else episode_steps, episode_steps, bool(cfg.env.mask_no_ops))
 
 
 def _finite(name: str, a: np.ndarray) -> None:
@@ -86,6 +87,18 @@ def check_rollout_contents(msg, arrays: dict[str, np.ndarray], limits: RolloutLi
     if actions.min() < 0 or actions.max() >= limits.n_actions:
         raise WireError("bad_action", f"actions in [{actions.min()}, {actions.max()}]; the env has "
                                       f"{limits.n_actions} (0..{limits.n_actions - 1})")
+    masks = arrays.get("action_masks")
+    if limits.masks is not None and (masks is not None) != limits.masks:
+        raise WireError("bad_mask", "a piece without action masks in a run that masks (env.mask_no_ops)" if limits.masks
+                        else "a piece with action masks in a run that does not mask (env.mask_no_ops false)")
+    if masks is not None:
+        if masks.dtype.name != "uint8" or masks.shape[1] != limits.n_actions:
+            raise WireError("bad_mask", f"action_masks are {masks.dtype.name} of shape {masks.shape}; expected "
+                                        f"uint8 of shape ({t + 1}, {limits.n_actions})")
+        if masks.max() > 1 or not masks.any(axis=1).all():
+            raise WireError("bad_mask", "action_masks must be 0/1 with at least one allowed action per step")
+        if not masks[np.arange(t), actions].all():
+            raise WireError("bad_mask", "an action its own step's mask rules out")
     for name in ("observations", "rewards", "log_probs"):
         if arrays[name].dtype.name != "float32":
             raise WireError("bad_dtype", f"{name} are {arrays[name].dtype.name}, not float32")

@@ -77,7 +77,8 @@ def decode(type_name: str, payload: bytes):
 
 
 def rollout_arrays(msg: Rollout) -> dict[str, np.ndarray]:
-    """The arrays of a rollout, checked to hold together (T actions, T+1 observations)."""
+    """The arrays of a rollout, checked to hold together (T actions, T+1 observations, and, when the piece has
+    them, T+1 rows of action masks)."""
     arrays = {
         "observations": to_numpy(msg.observations),
         "actions": to_numpy(msg.actions),
@@ -92,6 +93,11 @@ def rollout_arrays(msg: Rollout) -> dict[str, np.ndarray]:
     for name in ("rewards", "log_probs"):
         if arrays[name].shape != (t,):
             raise WireError("bad_rollout", f"{name} has shape {arrays[name].shape}, expected ({t},)")
+    if msg.HasField("action_masks"):
+        masks = to_numpy(msg.action_masks)
+        if masks.ndim != 2 or masks.shape[0] != t + 1:
+            raise WireError("bad_rollout", f"action_masks has shape {masks.shape}, expected ({t + 1}, n_actions)")
+        arrays["action_masks"] = masks
     return arrays
 
 

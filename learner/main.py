@@ -71,7 +71,7 @@ class Learner(Role):
         self.env = make_env(self.cfg.env, seed=self.cfg.seed)
         obs_shape, n_actions = env_spec(self.env)
         self.trainer = make_trainer(self.cfg, obs_shape, n_actions)
-        self.selector = BestWeights(self.env, self.cfg.eval)
+        self.selector = BestWeights(self.env, self.cfg.eval, masked=self.cfg.env.mask_no_ops)
         by = scored_by(self.cfg.eval, algorithm(self.cfg.algo).acting, max_episode_steps(self.env),
                        self.cfg.dqn.updates_per_step)
         self.scores = ActorScores(self.cfg.eval, self.selector) if by == "actors" and self.trainer.network is not None else None

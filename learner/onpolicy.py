@@ -22,7 +22,7 @@ import torch
 from common.config import OnPolicyConfig
 from common.networks import policy_network
 
-__all__ = ["Piece", "Freshness", "EpisodeAssembler", "concat", "OnPolicyTrainer"]
+__all__ = ["Piece", "Freshness", "EpisodeAssembler", "concat", "step_masks", "OnPolicyTrainer"]
 
 
 @dataclass
@@ -42,6 +42,7 @@ class Piece:
     version: int
     offset: int = 0            # the episode step of its first transition (Rollout.step_offset)
     epoch: int = 0             # the actor process's start (Rollout.actor_epoch): episode ids restart with it
+    masks: np.ndarray | None = None  # [T+1, n_actions] bool: the actions the env allowed (env.mask_no_ops)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -70,11 +71,12 @@ class Freshness:
         self.used_steps += t
         done = bool(msg.terminated or msg.truncated)
         own = {k: np.array(v) for k, v in arrays.items()}  # writable copies, not views of the message
+        masks = own.get("action_masks")
         return Piece(int(msg.actor_id), int(msg.episode_id), own["observations"].astype(np.float32, copy=False),
                      own["actions"].astype(np.int64, copy=False), own["rewards"].astype(np.float32, copy=False),
                      own["log_probs"].astype(np.float32, copy=False), np.full(t, stale), bool(msg.terminated),
                      bool(msg.truncated), done, int(msg.policy_version), int(msg.step_offset),
-                     int(msg.actor_epoch))
+                     int(msg.actor_epoch), None if masks is None else masks.astype(bool))
 
     def rejudge(self, piece: Piece, learner_version: int) -> Piece | None:
         """Judge a piece again when it is used: one that waited past a full batch may have gone stale."""
@@ -99,12 +101,20 @@ class Freshness:
 def concat(pieces: list[Piece]) -> Piece:
     """One piece from consecutive pieces of one episode."""
     first, last = pieces[0], pieces[-1]
+    masks = None if first.masks is None else np.concatenate([p.masks[:-1] for p in pieces] + [last.masks[-1:]])
     return Piece(first.actor_id, first.episode_id,
                  np.concatenate([p.obs[:-1] for p in pieces] + [last.obs[-1:]]),
                  np.concatenate([p.actions for p in pieces]), np.concatenate([p.rewards for p in pieces]),
                  np.concatenate([p.behaviour_logp for p in pieces]), np.concatenate([p.stale for p in pieces]),
                  last.terminated, last.truncated, last.episode_end, min(p.version for p in pieces), first.offset,
-                 first.epoch)
+                 first.epoch, masks)
+
+
+def step_masks(pieces: list[Piece]) -> torch.Tensor | None:
+    """The masks of the pieces' T acting steps, stacked as their observations are (None: no masks)."""
+    if pieces[0].masks is None:
+        return None
+    return torch.from_numpy(np.concatenate([p.masks[:-1] for p in pieces]))
 
 
 class EpisodeAssembler:

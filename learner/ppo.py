@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from common.config import OnPolicyConfig, PPOConfig
-from common.networks import value_network
-from learner.onpolicy import OnPolicyTrainer, Piece
+from common.networks import masked_logits, value_network
+from learner.onpolicy import OnPolicyTrainer, Piece, step_masks
 from learner.returns import gae, normalize
 
 __all__ = ["ppo_clip_loss", "orthogonal_init_", "PPOTrainer"]
@@ -106,6 +106,7 @@ class PPOTrainer(OnPolicyTrainer):
         obs = torch.from_numpy(np.concatenate([p.obs[:-1] for p in pieces]))
         actions = torch.from_numpy(np.concatenate([p.actions for p in pieces]))
         logp_old = torch.from_numpy(np.concatenate([p.behaviour_logp for p in pieces]))
+        masks = step_masks(pieces)  # the policy is scored as it acted: among the allowed actions only
         adv, returns = self.advantages(pieces)
         n = len(actions)
         stats = {"pg": 0.0, "v": 0.0, "ent": 0.0, "clipfrac": 0.0, "k": 0}
@@ -113,7 +114,8 @@ class PPOTrainer(OnPolicyTrainer):
             # ceil(n / size) mini-batches of near-equal size: no tiny last one gets a full step
             for part in np.array_split(self.rng.permutation(n), max(1, n // self.cfg.minibatch_size)):
                 idx = torch.from_numpy(part)
-                logp_all = torch.log_softmax(self.policy(obs[idx]), dim=1)
+                logits = masked_logits(self.policy(obs[idx]), None if masks is None else masks[idx])
+                logp_all = torch.log_softmax(logits, dim=1)
                 logp = logp_all.gather(1, actions[idx].unsqueeze(1)).squeeze(1)
                 entropy = -(logp_all.exp() * logp_all).sum(dim=1).mean()
                 mb_adv = normalize(adv[idx])

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from common.config import OnPolicyConfig, ReinforceConfig
-from common.networks import value_network
-from learner.onpolicy import EpisodeAssembler, OnPolicyTrainer, Piece
+from common.networks import masked_logits, value_network
+from learner.onpolicy import EpisodeAssembler, OnPolicyTrainer, Piece, step_masks
 from learner.returns import normalize, returns_to_go, truncated_ratios
 
 __all__ = ["reinforce_loss", "ReinforceTrainer"]
@@ -105,7 +105,7 @@ class ReinforceTrainer(OnPolicyTrainer):
         advantages = returns - baseline
         if self.cfg.normalize_advantages:
             advantages = normalize(advantages)
-        logits = self.policy(obs)
+        logits = masked_logits(self.policy(obs), step_masks(episodes))  # as the actors chose: allowed actions only
         logp_all = torch.log_softmax(logits, dim=1)
         logp = logp_all.gather(1, actions.unsqueeze(1)).squeeze(1)
         entropy = -(logp_all.exp() * logp_all).sum(dim=1)

@@ -31,6 +31,8 @@ import numpy as np
 import torch
 
 from common.config import EvalConfig
+from common.envs import action_mask
+from common.networks import masked_logits
 
 __all__ = ["greedy_return", "BestWeights", "ActorScores", "scored_by", "SELECTION_SEED"]
 
@@ -57,12 +59,14 @@ def scored_by(cfg: EvalConfig, acting: str, max_episode_steps: int | None, updat
 
 
 @torch.no_grad()
-def greedy_return(env, net: torch.nn.Module, seed: int) -> float:
-    """Return of one episode reset with ``seed``, acting by argmax of ``net``'s outputs."""
+def greedy_return(env, net: torch.nn.Module, seed: int, masked: bool = False) -> float:
+    """Return of one episode reset with ``seed``, acting by argmax of ``net``'s outputs (``masked``: among the
+    actions the env's mask allows, env.mask_no_ops)."""
     obs, _ = env.reset(seed=seed)
     total, done = 0.0, False
     while not done:
-        action = int(net(torch.as_tensor(np.asarray(obs, np.float32)).unsqueeze(0)).argmax(dim=1).item())
+        out = net(torch.as_tensor(np.asarray(obs, np.float32)).unsqueeze(0))[0]
+        action = int(masked_logits(out, action_mask(env) if masked else None).argmax().item())
         obs, reward, terminated, truncated, _ = env.step(action)
         total += float(reward)
         done = terminated or truncated
@@ -72,8 +76,8 @@ def greedy_return(env, net: torch.nn.Module, seed: int) -> float:
 class BestWeights:
     """The best-scoring weights so far, and when the next scoring is due."""
 
-    def __init__(self, env, cfg: EvalConfig):
-        self.env, self.cfg = env, cfg
+    def __init__(self, env, cfg: EvalConfig, masked: bool = False):
+        self.env, self.cfg, self.masked = env, cfg, masked
         self.best_score = float("-inf")
         self.best_state: dict[str, torch.Tensor] | None = None
         self.best_updates = -1
@@ -103,7 +107,7 @@ class BestWeights:
         if self.cfg.select_every <= 0 or (not self.due(updates) and not force):
             return False
         self.scheduled(updates)
-        score = np.mean([greedy_return(self.env, net, SELECTION_SEED + k) for k in range(self.cfg.select_episodes)])
+        score = np.mean([greedy_return(self.env, net, SELECTION_SEED + k, self.masked) for k in range(self.cfg.select_episodes)])
         return self.offer(float(score), updates, net.state_dict())
 
     def metrics(self) -> dict[str, float]:

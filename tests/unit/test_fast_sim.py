@@ -26,7 +26,8 @@ def _cars(env) -> list[tuple]:
 
 
 def _info(info: dict) -> dict:
-    return {k: (dict(v) if isinstance(v, dict) else v) for k, v in info.items() if k != "action"}
+    return {k: (dict(v) if isinstance(v, dict) else v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in info.items() if k != "action"}
 
 
 def _episode_pair(cfg: EnvConfig, seed: int, random_share: float):
