@@ -103,6 +103,13 @@ class DQNConfig:
     dueling: bool = option(False, "dueling Q-network: the last hidden layer feeds a value head V(x) and an "
                                   "advantage head A(x,a), Q = V + A - mean_a A")
     loss: str = option("huber", "TD loss", choices=("huber", "mse"))
+    prioritized: bool = option(False, "prioritized replay (Schaul et al. 2016, proportional): draw transition i "
+                                      "with probability ~ (|TD error_i| + 0.001)^priority_alpha, weighted by "
+                                      "(N P(i))^-beta to undo the bias (false: uniform replay)")
+    priority_alpha: float = option(0.6, "prioritized: how strongly priorities shape sampling (0: uniform)",
+                                   at_least=0, at_most=1)
+    priority_beta: float = option(0.4, "prioritized: the importance-weight exponent at the start; it anneals "
+                                       "linearly to 1 at the end of the budget", at_least=0, at_most=1)
     max_grad_norm: float = option(10.0, "clip the gradient's global norm to this (0: no clipping)", at_least=0)
     exploration: str = option("auto", "epsilon schedule of the actors: 'decay' = every actor decays linearly "
                               "from epsilon_start to epsilon_final over exploration_fraction of its share of the "

@@ -22,6 +22,7 @@ import torch.nn.functional as F
 
 from common.config import DQNConfig
 from common.networks import q_network
+from learner.prioritized import PrioritizedReplay
 from learner.replay import Batch, ReplayBuffer
 from learner.resume import numpy_rng_state, set_numpy_rng_state
 from learner.td_grad import TDGradient, layers_of
@@ -40,14 +41,18 @@ def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: to
     return rewards + gamma * next_value * (~terminated).to(rewards.dtype)
 
 
-def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: str = "huber") -> torch.Tensor:
-    """Mean TD loss between Q(x, a; theta) and the (detached) target."""
+def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: str = "huber",
+            weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean TD loss between Q(x, a; theta) and the (detached) target; ``weights``: each sample's term times
+    its importance weight (prioritized replay)."""
     chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
     if kind == "huber":
-        return F.smooth_l1_loss(chosen, target.detach())
-    if kind == "mse":
-        return F.mse_loss(chosen, target.detach())
-    raise ValueError(f"loss={kind!r} is not valid; choose one of ['huber', 'mse']")
+        per = F.smooth_l1_loss(chosen, target.detach(), reduction="none")
+    elif kind == "mse":
+        per = F.mse_loss(chosen, target.detach(), reduction="none")
+    else:
+        raise ValueError(f"loss={kind!r} is not valid; choose one of ['huber', 'mse']")
+    return (per if weights is None else per * weights).mean()
 
 
 def cql_penalty(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -102,12 +107,13 @@ class QNetworks:
         terminated = torch.from_numpy(batch.terminated)
         actions = torch.from_numpy(batch.actions)
         discounts = torch.from_numpy(batch.discounts)
+        weights = None if batch.weights is None else torch.from_numpy(batch.weights)
         stats = {}
         if self.td_grad is not None and cql_alpha == 0:
             next_q_target, next_q_online = self.td_grad.next_q(next_obs, self.cfg.double)
             target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
-            q = self.td_grad(obs, actions, target)
-            loss = td_loss(q, actions, target, self.cfg.loss)
+            q = self.td_grad(obs, actions, target, weights)
+            loss = td_loss(q, actions, target, self.cfg.loss, weights)
             q_mean = q.mean()
         else:
             with torch.no_grad():
@@ -115,7 +121,7 @@ class QNetworks:
                 next_q_online = self.q(next_obs) if self.cfg.double else None
                 target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
             q = self.q(obs)
-            loss = td_loss(q, actions, target, self.cfg.loss)
+            loss = td_loss(q, actions, target, self.cfg.loss, weights)
             if cql_alpha > 0:
                 penalty = cql_penalty(q, actions)
                 loss = loss + cql_alpha * penalty
@@ -123,6 +129,8 @@ class QNetworks:
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             q_mean = q.detach().mean()
+        # |Q(x, a) - target| before this step: prioritized replay's new priorities for the batch
+        self.td_abs = (q.detach().gather(1, actions.long().unsqueeze(1)).squeeze(1) - target).abs_().numpy()
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:
@@ -179,7 +187,8 @@ class DQNTrainer:
                  total_steps: int = 0):
         self.cfg = cfg
         self.nets = QNetworks(obs_shape, n_actions, cfg, seed, total_updates=updates_due(total_steps, cfg))
-        self.replay = ReplayBuffer(cfg.buffer_size, obs_shape, cfg.n_step, cfg.gamma)
+        self.replay = (PrioritizedReplay(cfg.buffer_size, obs_shape, cfg.n_step, cfg.gamma, cfg.priority_alpha)
+                       if cfg.prioritized else ReplayBuffer(cfg.buffer_size, obs_shape, cfg.n_step, cfg.gamma))
         self.rng = np.random.default_rng(seed)
         self.version = 0
         self.inserted = 0  # transitions observed (the updates ratio counts these, not refilled ones)
@@ -215,11 +224,21 @@ class DQNTrainer:
         due = updates_due(self.inserted, self.cfg) - self.nets.updates
         done = 0
         while done < min(due, max_updates):
-            self.last = self.nets.update(self.replay.sample(self.cfg.batch_size, self.rng))
+            if self.cfg.prioritized:
+                batch = self.replay.sample(self.cfg.batch_size, self.rng, self.priority_beta())
+                self.last = self.nets.update(batch)
+                self.replay.update_priorities(batch.indices, self.nets.td_abs)
+            else:
+                self.last = self.nets.update(self.replay.sample(self.cfg.batch_size, self.rng))
             done += 1
             if self.nets.updates % self.cfg.weights_every == 0:
                 self.version += 1
         return done
+
+    def priority_beta(self) -> float:
+        """Prioritized replay's importance exponent: dqn.priority_beta at the start, 1 at the budget's end."""
+        frac = min(1.0, self.nets.updates / self.nets.total_updates) if self.nets.total_updates > 0 else 0.0
+        return self.cfg.priority_beta + frac * (1.0 - self.cfg.priority_beta)
 
     @property
     def updates(self) -> int:
@@ -237,4 +256,7 @@ class DQNTrainer:
         return self.nets.state_dict()
 
     def metrics(self) -> dict[str, float]:
-        return {**self.last, "replay/size": float(len(self.replay))}
+        out = {**self.last, "replay/size": float(len(self.replay))}
+        if self.cfg.prioritized:
+            out.update({"replay/priority_beta": self.priority_beta(), "replay/max_priority": self.replay.max_priority})
+        return out

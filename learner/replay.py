@@ -27,6 +27,8 @@ class Batch:
     next_obs: np.ndarray
     terminated: np.ndarray
     discounts: np.ndarray  # gamma^k of each transition's bootstrap term
+    indices: np.ndarray | None = None  # prioritized replay: the slots drawn (for their new priorities)
+    weights: np.ndarray | None = None  # prioritized replay: importance weights, max 1 (None: all 1)
 
 
 class ReplayBuffer:
@@ -73,6 +75,8 @@ class ReplayBuffer:
         """``batch_size`` transitions drawn uniformly with replacement."""
         if len(self) == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, len(self), size=batch_size)
+        return self._batch(rng.integers(0, len(self), size=batch_size))
+
+    def _batch(self, idx: np.ndarray) -> Batch:
         return Batch(self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx],
                      self.discounts[idx])

@@ -17,7 +17,8 @@ and with g = dL/dQ (the loss's derivative at the chosen actions, zero elsewhere)
     dueling heads: g_V = sum_a g,  g_A = g - mean_a g,  dh_k = g_V W_v + g_A W_a  (and dW, db as above)
     trunk layer i: dz = dh_{i+1} * [h_{i+1} > 0],  dW_i = dz^T h_i,  db_i = sum_batch dz,  dh_i = dz W_i
 
-Huber (smooth L1, beta 1): dL/dQ(x, a) = clamp(Q - target, -1, 1) / B; MSE: 2 (Q - target) / B.
+Huber (smooth L1, beta 1): dL/dQ(x, a) = clamp(Q - target, -1, 1) / B; MSE: 2 (Q - target) / B; with
+prioritized replay's importance weights w, each sample's term times its w.
 ``tests/unit/test_td_grad.py`` checks the gradients, the loss and whole updates against autograd.
 """
 
@@ -126,16 +127,18 @@ class TDGradient:
         return self.target.forward(next_obs), self.online.forward(next_obs) if double else None
 
     @torch.no_grad()
-    def __call__(self, obs: torch.Tensor, actions: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Q(x, .; theta) of the batch; the TD loss's gradient toward ``target`` is left in the parameters'
-        ``.grad``."""
+    def __call__(self, obs: torch.Tensor, actions: torch.Tensor, target: torch.Tensor,
+                 weights: torch.Tensor | None = None) -> torch.Tensor:
+        """Q(x, .; theta) of the batch; the TD loss's gradient toward ``target`` (each sample's term times its
+        importance weight, prioritized replay) is left in the parameters' ``.grad``."""
         acts: list[torch.Tensor] = []
         q = self.online.forward(obs, keep=acts)
         rows = torch.arange(len(actions))
         diff = q[rows, actions] - target
         n = len(actions)
         g = torch.zeros_like(q)
-        g[rows, actions] = diff.clamp_(-1.0, 1.0).div_(n) if self.loss == "huber" else diff.mul_(2.0 / n)
+        grad = diff.clamp_(-1.0, 1.0).div_(n) if self.loss == "huber" else diff.mul_(2.0 / n)
+        g[rows, actions] = grad if weights is None else grad.mul_(weights)
         for p, buf in zip(self.params, self.grads):
             if p.grad is not buf:
                 p.grad = buf
