@@ -73,3 +73,36 @@ def test_an_actor_with_no_router_says_where_it_looked(tmp_path, endpoint):
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 1
     assert f"could not reach the lanebus router at {endpoint}" in res.stderr
+
+
+def test_a_masked_ppo_run_archives_every_mask_and_acts_within_them(tmp_path, endpoint):
+    """--env.mask-no-ops through the whole path: the actors' pieces carry their masks, the learner drops
+    none of them, every archived action is one its mask allowed, and outer lanes were masked."""
+    import numpy as np
+
+    from common import wire
+    from common.archive import read_messages
+
+    res = subprocess.run(
+        LANEBUS + ["train", "--algo", "ppo", "--steps", "600", "--actors", "2", "--ppo.steps-per-update", "128",
+                   "--env.mask-no-ops", "true", "--eval.episodes", "2", "--run", "masked", "--out", str(tmp_path),
+                   "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
+        capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-4000:]
+    (run_dir,) = list(tmp_path.glob("masked-*"))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["learner"]["learner/updates"] >= 3 and summary["rejected"] == {}
+    assert all(role.get("bus/dropped", 0) == 0 for role in summary["roles"].values())
+    pieces = [wire.decode("Rollout", m.data) for m in read_messages(run_dir / "archive.mcap")
+              if m.type_name == "Rollout"]
+    assert sum(len(wire.rollout_arrays(p)["actions"]) for p in pieces) >= 600
+    ruled_out = 0
+    for piece in pieces:
+        arrays = wire.rollout_arrays(piece)
+        masks, actions = arrays["action_masks"], arrays["actions"]
+        assert masks[np.arange(len(actions)), actions].all()
+        ruled_out += int((masks == 0).sum())
+    assert ruled_out > 0  # the ego was in an outer lane at some point, and its outward change was masked
+    bad = subprocess.run(LANEBUS + ["train", "--algo", "dqn", "--env.mask-no-ops", "true", "--steps", "10"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "env.mask_no_ops" in bad.stderr and "Traceback" not in bad.stderr
