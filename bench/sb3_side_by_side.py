@@ -9,6 +9,7 @@ fixed evaluation seeds. Needs `pip install stable-baselines3`.
 
     python bench/sb3_side_by_side.py                   # 20k env steps each: about 5 minutes on 2 cores
     python bench/sb3_side_by_side.py --seeds 0,1,2     # three training seeds of each, means across seeds
+    python bench/sb3_side_by_side.py --seeds 0,1,2 --lanebus-args "--eval.select-every 0 --dqn.dueling true"
     python bench/sb3_side_by_side.py --steps 5000 --out /tmp/sb3
 """
 
