@@ -6,6 +6,7 @@ Adam and takes one SGD step; :class:`DQNTrainer` (the learner's Trainer) feeds i
     target(x, a, x') = r + gamma * max_a' Q(x', a'; theta_old) * (1 - terminated)
     Double DQN:        r + gamma * Q(x', argmax_a' Q(x', a'; theta); theta_old) * (1 - terminated)
     n-step:            r is R_t = sum_{i<k} gamma^i r_{t+i}, x' is x_{t+k}, gamma is gamma^k (per sample)
+    prioritized:       batches drawn by |TD error| (learner/prioritized.py), each loss term times its weight
 
     >>> td_target(torch.tensor([1.0, 1.0]), torch.tensor([[2.0, 3.0], [5.0, 4.0]]),
     ...           torch.tensor([False, True]), gamma=0.5)
