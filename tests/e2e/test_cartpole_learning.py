@@ -13,10 +13,12 @@ CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
 
 
 @pytest.mark.slow
-def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint):
+@pytest.mark.parametrize("replay", ["uniform", "prioritized"])
+def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint, replay):
     res = subprocess.run(
         [sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIG), "--run", "cartpole",
-         "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
+         "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet",
+         "--dqn.prioritized", str(replay == "prioritized").lower()],
         capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-4000:]
     (run_dir,) = list(tmp_path.glob("cartpole-*"))
@@ -26,3 +28,5 @@ def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint):
     assert trained["mean_return"] >= 400, summary["eval"]
     assert summary["learner"]["ingest/seq_gaps"] == 0
     assert summary["learner"]["select/scores"] >= 10  # the config's checkpoint selection ran
+    if replay == "prioritized":  # beta annealed to 1 over the budget
+        assert summary["learner"]["replay/priority_beta"] == pytest.approx(1.0, abs=0.01)
