@@ -54,6 +54,7 @@ EXPERIMENTS = {
         "ppo-50k-b": ["--algo", "ppo", "--steps", "50000", "--ppo.gamma", "0.9", "--ppo.entropy-coef", "0.01",
                       "--ppo.lr", "3e-4"],
         "reinforce-30k": ["--algo", "reinforce", "--steps", "30000"],
+        "reinforce-mask-30k": ["--algo", "reinforce", "--steps", "30000", "--env.mask-no-ops", "true"],
         "es-20k": ["--algo", "es", "--steps", "20000"],
         "hillclimb-20k": ["--algo", "hillclimb", "--steps", "20000"],
     },
