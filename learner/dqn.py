@@ -130,8 +130,8 @@ class QNetworks:
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             q_mean = q.detach().mean()
-        # |Q(x, a) - target| before this step: prioritized replay's new priorities for the batch
-        self.td_abs = (q.detach().gather(1, actions.long().unsqueeze(1)).squeeze(1) - target).abs_().numpy()
+        if weights is not None:  # prioritized replay: |Q(x, a) - target| before this step, the batch's new priorities
+            self.td_abs = (q.detach().gather(1, actions.long().unsqueeze(1)).squeeze(1) - target).abs_().numpy()
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:
@@ -225,12 +225,11 @@ class DQNTrainer:
         due = updates_due(self.inserted, self.cfg) - self.nets.updates
         done = 0
         while done < min(due, max_updates):
-            if self.cfg.prioritized:
-                batch = self.replay.sample(self.cfg.batch_size, self.rng, self.priority_beta())
-                self.last = self.nets.update(batch)
+            beta = {"beta": self.priority_beta()} if self.cfg.prioritized else {}
+            batch = self.replay.sample(self.cfg.batch_size, self.rng, **beta)
+            self.last = self.nets.update(batch)
+            if batch.indices is not None:
                 self.replay.update_priorities(batch.indices, self.nets.td_abs)
-            else:
-                self.last = self.nets.update(self.replay.sample(self.cfg.batch_size, self.rng))
             done += 1
             if self.nets.updates % self.cfg.weights_every == 0:
                 self.version += 1
