@@ -45,14 +45,20 @@ class ActorRole(Role):
 
 
 def fetch_weights(bus: Bus, key: str, stop: threading.Event, within: float, required: bool = True,
-                  check=None, per_query: float = 1.0, first_pause: float = 0.05, max_pause: float = 2.0):
+                  check=None, arrived=None, per_query: float = 1.0, first_pause: float = 0.05,
+                  max_pause: float = 2.0):
     """The learner's current Weights message; None if ``stop`` is set, or none came and not ``required``.
 
     ``check(msg)`` may raise WireError: that answer is counted in ``bus.drops`` and not returned.
+    ``arrived()``: a Weights message that came another way meanwhile (a broadcast the caller subscribed
+    to and checked), or None; it ends the wait too, so a learner too busy to answer queries cannot hold
+    an actor that already has its weights.
     """
     deadline = time.monotonic() + within
     pause = first_pause
     while not stop.is_set():
+        if arrived is not None and (msg := arrived()) is not None:
+            return msg
         answer = bus.query(key, "Weights", timeout=min(per_query, max(deadline - time.monotonic(), 0.05)))
         if answer is not None:
             try:

@@ -87,7 +87,9 @@ class CreditGate:
     The learner's last Credit says how many steps it took in (in total, and from each actor) and
     how many it accepts. This actor's own steps still in flight (sent minus what the credit says
     arrived from it) count against the limit too, so neither a busy learner nor a credit computed
-    before our last pieces arrived lets an actor run ahead.
+    before our last pieces arrived lets an actor run ahead. Until the first credit comes it holds the
+    actor too: a learner that published weights and then stalled (stopped, swapping, descheduled)
+    before its first credit would otherwise be flooded without limit.
     """
 
     def __init__(self, actor_id: int):
@@ -120,7 +122,7 @@ class CreditGate:
 
     def _blocked(self) -> bool:
         c = self._credit
-        return c is not None and c.insert_limit > 0 and c.inserted + self.in_flight() >= c.insert_limit
+        return c is None or (c.insert_limit > 0 and c.inserted + self.in_flight() >= c.insert_limit)
 
     def wait(self, stop: threading.Event, poll: float = 0.05) -> None:
         start = time.monotonic()
@@ -202,7 +204,8 @@ class RolloutActor(ActorRole):
     def loop(self) -> None:
         if self.weights.latest() is None:  # a late joiner asks the learner's queryable
             fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout,
-                          check=lambda m: self.weights.offer(m, from_query=True))  # kept by the check
+                          check=lambda m: self.weights.offer(m, from_query=True),  # kept by the check
+                          arrived=self.weights.latest)  # or a broadcast came first
         credit = self.gate.first(self.stop, timeout=2.0)  # the learner repeats it every 0.5 s
         if credit is not None and hasattr(self.policy, "steps"):
             # a restarted actor, or one of a resumed run, goes on with the run's exploration schedule
