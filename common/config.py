@@ -44,6 +44,10 @@ class EnvConfig:
                               "every lane of the road, leftmost first, with the ego's lane marked, or "
                               "'kinematics+road': the kinematics and the road side by side in one vector",
                               choices=("kinematics", "occupancy", "lanes", "road", "kinematics+road"))
+    near_gap_m: float = option(0.0, "lane switching, the 'lanes', 'road' and 'kinematics+road' observations: 0 "
+                               "reads each gap as g/150 m; M > 0 as g/(g+M), rescaled so 150 m reads 1, which "
+                               "spreads the short gaps a lane change is decided on (e.g. 20: a car 2.5 m off "
+                               "reads 0.13 instead of 0.02, a 15 m gap 0.49 instead of 0.10)", at_least=0, at_most=150)
     vehicles: int = option(5, "lane switching: K, how many closest cars the kinematics observation holds "
                               "(the ego included)", at_least=1)
     actions: str = option("lateral", "lane switching actions: 'lateral' = left, stay, right; 'primitives' = "

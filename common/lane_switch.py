@@ -43,7 +43,7 @@ from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
 from common.fast_sim import SIMS, FastSimulation, kinematics_type
 from common.fast_vehicles import FAST_IDM_VEHICLE
 
-__all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv",
+__all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv", "gap_feature",
            "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES", "StockHighwayEnv", "StockHighwayFastEnv",
            "VARIANTS", "OBSERVATIONS", "DEFAULT_TRAFFIC_SPEEDS", "sample_preferred_speeds", "lane_switch_reward",
            "no_op_mask"]
@@ -144,11 +144,22 @@ class CruiseLateralAction(DiscreteMetaAction):
         return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds, set_speed=self.set_speed)
 
 
+def gap_feature(gap: float, range_m: float, near_m: float = 0.0) -> float:
+    """A gap [m] as the 'lanes' and 'road' observations give it, in [0, 1]: g/range_m (``near_m`` 0), or
+    g/(g + near_m) * (range_m + near_m)/range_m, with g clipped to [0, range_m] either way."""
+    g = min(max(float(gap), 0.0), range_m)
+    return g / range_m if near_m <= 0 else g / (g + near_m) * (range_m + near_m) / range_m
+
+
 class LaneGapsObservation(ObservationType):
     """Per lane, is there one (or, with ``all_lanes``, is the ego in it) and the nearest car ahead and behind in
     it (gap, clipped at ``range_m`` and scaled to [0, 1]; speed relative to the ego, scaled by ``speed_scale``
     and clipped to [-1, 1]; a missing car reads as a full gap at the ego's speed); then the ego's speed / 40 and
     its lateral offset from its lane's centre / lane width. 3 x 5 + 2 = 17 numbers.
+
+    With ``near_m`` > 0 a gap g reads g/(g + near_m), rescaled so that ``range_m`` still reads 1: the gaps a
+    lane change is decided on (a car alongside, 0-5 m, against an acceptable 12-20 m) then span a third of
+    [0, 1] instead of a tenth (:func:`gap_feature`).
 
     The lanes are the ego's own and the two beside it ('lanes'), or, with ``all_lanes``, every lane of the road
     from the leftmost ('road'), so a lane two over, which the expert weighs, is in view too. The ego's lane
@@ -157,9 +168,10 @@ class LaneGapsObservation(ObservationType):
     What a gap-accepting driver looks at: K-car kinematics often miss the slow car 100 m ahead.
     """
 
-    def __init__(self, env, range_m: float = 150.0, speed_scale: float = 20.0, all_lanes: bool = False, **kwargs):
+    def __init__(self, env, range_m: float = 150.0, speed_scale: float = 20.0, all_lanes: bool = False,
+                 near_m: float = 0.0, **kwargs):
         super().__init__(env)
-        self.range_m, self.speed_scale, self.all_lanes = range_m, speed_scale, all_lanes
+        self.range_m, self.speed_scale, self.all_lanes, self.near_m = range_m, speed_scale, all_lanes, near_m
 
     def space(self) -> spaces.Space:
         return spaces.Box(low=-1.0, high=1.0, shape=(18 if self.all_lanes else 17,), dtype=np.float32)
@@ -169,7 +181,7 @@ class LaneGapsObservation(ObservationType):
             return [1.0, 0.0]
         gap = lane.local_coordinates(car.position)[0] - lane.local_coordinates(ego.position)[0]
         gap = gap if ahead else -gap
-        return [float(np.clip(gap / self.range_m, 0.0, 1.0)),
+        return [gap_feature(gap, self.range_m, self.near_m),
                 float(np.clip((car.speed - ego.speed) / self.speed_scale, -1.0, 1.0))]
 
     def observe(self) -> np.ndarray:
@@ -304,7 +316,7 @@ class StockHighwayFastEnv(FastSimulation, HighwayEnvFast):
 _LANE_GAPS = {"range_m": 150.0, "speed_scale": 20.0}  # the 'lanes' and 'road' observations' gap and speed scales
 
 
-def _observation(observation: str, vehicles: int) -> dict:
+def _observation(observation: str, vehicles: int, near_gap_m: float = 0.0) -> dict:
     if observation == "kinematics":
         return {
             "type": "Kinematics",
@@ -328,9 +340,9 @@ def _observation(observation: str, vehicles: int) -> dict:
         }
     if observation == "kinematics+road":
         kinematics = {k: v for k, v in _observation("kinematics", vehicles).items() if k != "type"}
-        return {"type": "KinematicsRoad", "kinematics": kinematics, "road": dict(_LANE_GAPS)}
+        return {"type": "KinematicsRoad", "kinematics": kinematics, "road": {**_LANE_GAPS, "near_m": near_gap_m}}
     if observation in ("lanes", "road"):
-        return {"type": "LaneGaps", **_LANE_GAPS, "all_lanes": observation == "road"}
+        return {"type": "LaneGaps", **_LANE_GAPS, "near_m": near_gap_m, "all_lanes": observation == "road"}
     raise ValueError(f"observation={observation!r} is not valid; choose one of {list(OBSERVATIONS)}")
 
 
@@ -347,7 +359,7 @@ def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
     mixed = env.variant == "mixed"
     return {
         "lanes_count": 3,
-        "observation": _observation(env.observation, env.vehicles),
+        "observation": _observation(env.observation, env.vehicles, env.near_gap_m),
         "action": {"type": "DiscreteMetaAction", "longitudinal": False, "lateral": True},
         "variant": env.variant,
         "primitives": env.actions == "primitives",

@@ -8,7 +8,8 @@ from actors.expert import LaneSwitchExpert
 from actors.policies import ConstantPolicy
 from common.config import ConfigError, EnvConfig
 from common.envs import make_env, stay_action
-from common.lane_switch import DEFAULT_TRAFFIC_SPEEDS, PRIMITIVES, lane_switch_reward, sample_preferred_speeds
+from common.lane_switch import (DEFAULT_TRAFFIC_SPEEDS, PRIMITIVES, gap_feature, lane_switch_reward,
+                                 sample_preferred_speeds)
 
 
 def test_preferred_speeds_follow_the_documented_mixture():
@@ -166,3 +167,33 @@ def test_kinematics_and_road_together_are_each_observation_side_by_side():
     for action in (0, 1, 2, 2, 1):
         assert np.array_equal(obs["kinematics+road"], np.concatenate([obs["kinematics"].ravel(), obs["road"]]))
         obs = {name: env.step(action)[0] for name, env in envs.items()}
+
+
+def test_near_gaps_by_hand():
+    """--env.near-gap-m M reads a gap g as g/(g+M), rescaled so 150 m still reads 1."""
+    assert [gap_feature(g, 150.0) for g in (-3.0, 0.0, 15.0, 150.0, 400.0)] == pytest.approx([0, 0, 0.1, 1, 1])
+    assert [gap_feature(g, 150.0, 20.0) for g in (-3.0, 0.0, 2.5, 15.0, 20.0, 150.0, 400.0)] == pytest.approx(
+        [0, 0, 2.5 / 22.5 * 170 / 150, 15 / 35 * 170 / 150, 0.5 * 170 / 150, 1, 1])
+    env = make_env(EnvConfig(observation="lanes", cars=1, near_gap_m=20.0), seed=0)
+    env.reset(seed=1)
+    road, ego = env.unwrapped.road, env.unwrapped.vehicle
+    ahead = ego.create_from(ego)
+    lane = road.network.get_lane(ego.lane_index)
+    s, _ = lane.local_coordinates(ego.position)
+    ahead.position, ahead.speed = lane.position(s + 4.0, 0.0), ego.speed + 3.0  # a car just ahead
+    road.vehicles = [ego, ahead]
+    me = env.unwrapped.observation_type.observe()[5:10]
+    assert me.tolist() == pytest.approx([1.0, 4 / 24 * 170 / 150, 3 / 20, 1.0, 0.0], abs=1e-3)
+
+
+def test_near_gaps_change_only_the_gap_entries_of_kinematics_and_road():
+    envs = [make_env(EnvConfig(observation="kinematics+road", near_gap_m=m), seed=0) for m in (0.0, 20.0)]
+    gaps = [25 + 5 * i + j for i in range(3) for j in (1, 3)]  # each lane's gap ahead and gap behind
+    obs = [env.reset(seed=4)[0] for env in envs]
+    for action in (0, 1, 2, 2, 1, 0, 0):
+        linear, near = obs
+        rest = np.ones(linear.shape, bool)
+        rest[gaps] = False
+        assert np.array_equal(linear[rest], near[rest])
+        assert near[gaps] == pytest.approx([gap_feature(g * 150.0, 150.0, 20.0) for g in linear[gaps]], abs=1e-5)
+        obs = [env.step(action)[0] for env in envs]
