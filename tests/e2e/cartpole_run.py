@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
 def start_run(tmp_path, endpoint, run: str, extra: tuple[str, ...] = ()) -> subprocess.Popen:
@@ -33,3 +34,21 @@ def role_pid(run_root, role: str, ident: int | None = None, timeout: float = 120
                 return int(entry)
         time.sleep(0.2)
     return None
+
+
+def wait_until_training(run_root, run: str, actors=(0, 1), timeout: float = 180.0) -> None:
+    """Until the run's archive (its first piece, read while it is written) holds a rollout from each of
+    ``actors``: training is under way then, however slowly the machine started the roles. AssertionError if
+    it never does."""
+    from common import keys
+    from common.archive import read_messages
+
+    wanted = {keys.rollout(run, a) for a in actors}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for archive in Path(run_root).glob(f"{run}-*/archive.mcap"):
+            seen = {m.topic for m in read_messages(archive, topics=wanted)}
+            if seen == wanted:
+                return
+        time.sleep(0.5)
+    raise AssertionError(f"no rollouts from actors {list(actors)} in run {run!r}'s archive within {timeout:.0f} s")

@@ -10,7 +10,7 @@ from collections import defaultdict
 
 import pytest
 
-from .cartpole_run import role_pid, start_run
+from .cartpole_run import role_pid, start_run, wait_until_training
 
 from common import keys, wire
 from common.archive import read_messages
@@ -23,7 +23,8 @@ def test_a_killed_learner_comes_back_from_its_resume_state(tmp_path, endpoint):
     assert pid is not None
     (run_dir,) = tmp_path.glob("lrn-*")
     assert role_pid(tmp_path, "actor", 1) is not None
-    time.sleep(6.0)  # training under way (the actors are up), several resume states written
+    wait_until_training(tmp_path, "lrn")
+    time.sleep(3.0)  # several resume states written
     os.kill(pid, signal.SIGKILL)
     out, err = launcher.communicate(timeout=600)
     assert launcher.returncode == 0, err[-3000:]

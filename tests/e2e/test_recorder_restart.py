@@ -13,7 +13,7 @@ from collections import defaultdict
 
 import pytest
 
-from .cartpole_run import role_pid, start_run
+from .cartpole_run import role_pid, start_run, wait_until_training
 
 from common import keys, wire
 from common.archive import finished_cleanly, read_messages
@@ -34,7 +34,8 @@ def test_a_killed_recorder_is_restarted_into_a_new_piece(tmp_path, endpoint):
     launcher = start_run(tmp_path, endpoint, "rec")
     assert role_pid(tmp_path, "actor", 1) is not None
     pid = role_pid(tmp_path, "record")
-    time.sleep(4.0)  # training under way
+    wait_until_training(tmp_path, "rec")
+    time.sleep(1.0)  # some of it flushed to the first piece
     killed_at = time.time()
     os.kill(pid, signal.SIGKILL)
     out, err = launcher.communicate(timeout=600)

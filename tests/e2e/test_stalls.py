@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from .cartpole_run import role_pid, start_run
+from .cartpole_run import role_pid, start_run, wait_until_training
 
 from common.archive import read_messages
 from common.config import DQNConfig
@@ -22,7 +22,7 @@ def test_a_15_second_stall_loses_nothing(tmp_path, endpoint, role):
     launcher = start_run(tmp_path, endpoint, "stall")
     pid = role_pid(tmp_path, role)
     assert pid is not None, f"no {role} process"
-    time.sleep(4.0)  # training under way
+    wait_until_training(tmp_path, "stall")
     os.kill(pid, signal.SIGSTOP)
     try:
         time.sleep(15.0)

@@ -9,7 +9,7 @@ from collections import defaultdict
 
 import pytest
 
-from .cartpole_run import role_pid, start_run
+from .cartpole_run import role_pid, start_run, wait_until_training
 
 from common import keys, wire
 from common.archive import read_messages
@@ -20,7 +20,8 @@ def test_a_killed_actor_is_restarted_and_the_run_finishes(tmp_path, endpoint):
     launcher = start_run(tmp_path, endpoint, "sup")
     pid = role_pid(tmp_path, "actor", 0)
     assert pid is not None
-    time.sleep(4.0)  # training under way
+    wait_until_training(tmp_path, "sup")
+    time.sleep(1.0)
     os.kill(pid, signal.SIGKILL)
     out, err = launcher.communicate(timeout=600)
     assert launcher.returncode == 0, err[-3000:]
