@@ -7,12 +7,14 @@ import sys
 import time
 from pathlib import Path
 
+STEPS = 20000  # the run's env-step budget
+
 
 def start_run(tmp_path, endpoint, run: str, extra: tuple[str, ...] = ()) -> subprocess.Popen:
     """`lanebus train` on CartPole, 20k steps, 2 actors, a small network, 2 evaluation episodes (``extra``:
     more flags)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "2",
+        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", str(STEPS), "--actors", "2",
          "--dqn.hidden", "32", "32", "--eval.episodes", "2", "--eval.select-every", "0", "--run", run,
          "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

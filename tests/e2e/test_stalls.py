@@ -8,12 +8,10 @@ import time
 
 import pytest
 
-from .cartpole_run import role_pid, start_run, wait_until_training
+from .cartpole_run import STEPS, role_pid, start_run, wait_until_training
 
 from common.archive import read_messages
 from common.config import DQNConfig
-
-STEPS = 20000  # cartpole_run's budget
 
 
 @pytest.mark.slow
@@ -43,6 +41,6 @@ def test_a_15_second_stall_loses_nothing(tmp_path, endpoint, role):
     for a in (0, 1):  # both actors took part (neither stuck asking for weights), and all of it is archived
         assert learner.get(f"ingest/rollouts/{a}", 0) > 0, f"actor {a} sent nothing: {summary['roles']}"
         assert archived[f"lanebus/stall/rollout/{a}"] == learner[f"ingest/rollouts/{a}"]
-    # a learner stalled before its first credit is not flooded: the actors waited for it
+    # the stalled learner was not flooded: the actors kept to its credit
     dqn = DQNConfig()
     assert learner["learner/env_steps"] <= STEPS + dqn.credit_slack + 2 * dqn.unroll, summary["roles"]
