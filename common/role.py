@@ -10,6 +10,7 @@ A role fills in the steps; :meth:`Role.run` calls them in this order:
     announce     # the liveliness token: whoever sees it finds everything declared
     loop()       # until ``self.stop`` is set
     finish()     # final metrics, files; returns the summary (the bus is still open)
+    before_close()  # also after a failure or a SIGTERM: what must not wait on Zenoh's close
     close the Bus, then teardown()
 
     summary = Recorder(cfg, path).run()
@@ -63,6 +64,10 @@ class Role:
         """The role's current metric values (published every ``metrics_period`` by :meth:`tick`)."""
         return {}
 
+    def before_close(self) -> None:
+        """Just before the bus closes, also after a failure or a SIGTERM in loop(): finish what must be on
+        disk even if the close never returns or the process dies in it (the recorder's archive)."""
+
     def teardown(self) -> None:
         """After the bus closed, also after a failure: release what setup() made."""
 
@@ -81,8 +86,11 @@ class Role:
                                   lambda role, ident: self.request_stop(f"the {role} left the bus"))
                 bus.announce()
                 self.started = time.monotonic()
-                self.loop()
-                return self.finish()
+                try:
+                    self.loop()
+                    return self.finish()
+                finally:
+                    self.before_close()
         finally:
             self.teardown()
 

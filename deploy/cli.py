@@ -289,11 +289,13 @@ def _replay_config(args: argparse.Namespace):
 
 def _sigterm_as_interrupt() -> None:
     """SIGTERM ends a role the way Ctrl-C does (it finishes its files); SIGUSR1 writes every
-    thread's stack to its log, for a role that seems stuck (`kill -USR1 <pid>`)."""
+    thread's stack to its log, for a role that seems stuck (`kill -USR1 <pid>`); a crash in native
+    code (SIGSEGV, SIGABRT, SIGBUS, SIGFPE, SIGILL) writes them there too before the process dies."""
     def handler(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, handler)
+    faulthandler.enable(all_threads=True)
     faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 

@@ -284,6 +284,12 @@ class Recorder(Role):
         time.sleep(0.05)  # our own last metrics message, archived too
         return self.summary()
 
+    def before_close(self) -> None:
+        """The archive is finished before the bus closes: a process that dies in Zenoh's close (its router
+        gone with a killed launcher) or never returns from it still leaves a finished archive. Whatever
+        arrives after this is not archived (STOP's grace period has passed)."""
+        self.teardown()
+
     def teardown(self) -> None:
         if self.archive is None:
             if self.pieces is not None:
