@@ -1,5 +1,6 @@
 """A launcher killed with SIGKILL takes no role with it into orphanhood, and the archive is finished."""
 
+import json
 import os
 import signal
 import subprocess
@@ -8,6 +9,8 @@ import time
 from pathlib import Path
 
 from mcap.reader import make_reader
+
+from .cartpole_run import wait_until_training
 
 
 def _roles_of(run_root: Path) -> list[int]:
@@ -31,15 +34,11 @@ def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while len(_roles_of(tmp_path)) < 3 and time.monotonic() < deadline:  # recorder, learner, actor
+        while len(_roles_of(tmp_path)) < 4 and time.monotonic() < deadline:  # launcher, recorder, learner, actor
             time.sleep(0.5)
         roles = _roles_of(tmp_path)
-        assert len(roles) == 3, roles
-        while time.monotonic() < deadline:  # training is under way: the recorder has flushed chunks
-            archives = list(tmp_path.glob("*/archive.mcap"))
-            if archives and archives[0].stat().st_size > 100_000:
-                break
-            time.sleep(0.5)
+        assert len(roles) == 4, roles
+        wait_until_training(tmp_path, "local", actors=(0,))  # the actor's rollouts are in the archive
     finally:
         os.kill(launcher.pid, signal.SIGKILL)
         launcher.wait()
@@ -50,5 +49,10 @@ def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path,
     (archive,) = tmp_path.glob("*/archive.mcap")
     with open(archive, "rb") as f:
         reader = make_reader(f)
-        assert reader.get_summary() is not None  # finish() ran: footer and summary are there
-        assert sum(1 for _ in reader.iter_messages()) > 0
+        assert reader.get_summary() is not None  # finished: footer and summary are there
+        rollouts = sum(1 for _ in reader.iter_messages(topics=["lanebus/local/rollout/0"]))
+    assert rollouts > 0
+    (piece,) = json.loads((archive.parent / "archive-index.json").read_text())["pieces"]
+    assert piece["state"] == "finished", piece
+    recorded = json.loads((archive.parent / "recorder_summary.json").read_text())
+    assert recorded["counts"]["lanebus/local/rollout/0"] == rollouts
