@@ -292,6 +292,10 @@ def _sigterm_as_interrupt() -> None:
     thread's stack to its log, for a role that seems stuck (`kill -USR1 <pid>`); a crash in native
     code (SIGSEGV, SIGABRT, SIGBUS, SIGFPE, SIGILL) writes them there too before the process dies."""
     def handler(signum, frame):
+        # once: a killed launcher's threads each send the parent-death SIGTERM as they die (the kernel hands
+        # the child to the next thread, then signals again), and a second KeyboardInterrupt would cut the
+        # clean shutdown the first one started (measured: four in one recorder, the last inside its fsync)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise KeyboardInterrupt(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, handler)

@@ -31,6 +31,7 @@ import signal
 import threading
 import time
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
 from common import keys, wire
@@ -47,6 +48,29 @@ __all__ = ["Recorder", "run_recorder"]
 log = logging.getLogger("lanebus.recorder")
 
 UNKNOWN_REASON = "unknown_reason"  # a rejected payload in a piece whose recorder died before writing why
+
+
+@contextmanager
+def _interrupts_held():
+    """SIGTERM and SIGINT wait until the block is done, then go through: a KeyboardInterrupt raised in the
+    middle of finishing the archive would leave a torn file. Blocking the signals (pthread_sigmask) is not
+    enough: the kernel delivers them to another thread (Zenoh's), and Python still runs the handler in the
+    main thread. Handlers can only be set from the main thread; elsewhere (a recorder on a thread of a test
+    or a tool) no signal reaches this code anyway."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    wanted = (signal.SIGTERM, signal.SIGINT)
+    previous = {s: signal.signal(s, lambda signum, _frame: held.append(signum)) for s in wanted}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(held):
+            if callable(previous[s]):
+                previous[s](s, None)  # raises the KeyboardInterrupt it would have raised
 
 
 class Recorder(Role):
@@ -295,17 +319,11 @@ class Recorder(Role):
             if self.pieces is not None:
                 self.pieces.close()
             return
-        # a SIGTERM (the launcher died) raised as KeyboardInterrupt mid-write would leave a torn file: hold it
-        # until the archive is finished, then let it through
-        blocked = hasattr(signal, "pthread_sigmask")
-        if blocked:
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT})
         try:
-            self._finish_archive()
+            with _interrupts_held():
+                self._finish_archive()
         finally:
             self.pieces.close()
-            if blocked:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT})
 
     def _finish_archive(self) -> None:
         with self._lock:

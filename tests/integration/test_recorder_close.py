@@ -1,11 +1,18 @@
 """The recorder finishes its archive before it closes its Zenoh session, on STOP and on a SIGTERM
 (KeyboardInterrupt) in its loop: a process that then dies in the close, or never returns from it (its
-router went with a killed launcher), still leaves a finished archive and its summary. Real router, real
-MCAP files; the session's close is wrapped only to look at the files at the moment it begins."""
+router went with a killed launcher), still leaves a finished archive and its summary. A recorder process
+that gets a burst of SIGTERMs (a killed launcher's threads each send the parent-death signal as they die)
+finishes it too. Real router, real MCAP files; the session's close is wrapped only to look at the files at
+the moment it begins."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -13,8 +20,10 @@ from common import keys, wire
 from common.archive import finished_cleanly, read_messages
 from common.bus import Bus
 from common.config import RunConfig
+from common.options import dumps_json
 from deploy.recorder import Recorder
 
+ROOT = Path(__file__).resolve().parents[2]
 RUN = "closing"
 
 
@@ -92,3 +101,38 @@ def test_the_archive_is_finished_before_the_bus_closes(tmp_path, router, monkeyp
     assert seen["summary"]["counts"][keys.metrics(RUN, "tester", 0)] == 25
     kept = [m for m in read_messages(archive) if m.topic == keys.metrics(RUN, "tester", 0)]
     assert [wire.decode("Metrics", m.data).values["i"] for m in kept] == [float(i) for i in range(25)]
+
+
+def test_a_burst_of_sigterms_still_leaves_a_finished_archive(tmp_path, router):
+    cfg_path, archive, log = tmp_path / "config.json", tmp_path / "archive.mcap", tmp_path / "recorder.log"
+    cfg_path.write_text(dumps_json(RunConfig(run=RUN, bus=router)))
+    with open(log, "ab") as out:
+        recorder = subprocess.Popen([sys.executable, "-m", "deploy.cli", "record", "--config", str(cfg_path),
+                                     "--archive", str(archive)], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while not archive.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)  # its subscription is declared
+        _publish_metrics(router, 200)
+        deadline = time.monotonic() + 20  # the writer flushes a chunk at least every second
+        topic = keys.metrics(RUN, "tester", 0)
+        while sum(m.topic == topic for m in read_messages(archive)) < 200 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        until = time.monotonic() + 2.0  # a signal every millisecond: the first starts the shutdown, the rest
+        while recorder.poll() is None and time.monotonic() < until:  # land in every step of it
+            os.kill(recorder.pid, signal.SIGTERM)
+            time.sleep(0.001)
+        code = recorder.wait(30)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+            recorder.wait()
+    assert code == 130, log.read_text()[-3000:]  # interrupted, cleanly
+    assert finished_cleanly(archive), log.read_text()[-3000:]
+    (piece,) = json.loads((tmp_path / "archive-index.json").read_text())["pieces"]
+    assert piece["state"] == "finished", piece
+    summary = json.loads((tmp_path / "recorder_summary.json").read_text())
+    assert summary["counts"][topic] == 200
+    assert [wire.decode("Metrics", m.data).values["i"] for m in read_messages(archive) if m.topic == topic] == \
+        [float(i) for i in range(200)]
