@@ -315,6 +315,8 @@ class Recorder(Role):
         self.teardown()
 
     def teardown(self) -> None:
+        """Finish the archive (a no-op after before_close(); the one place it happens when the bus never
+        opened) and give back the folder's lock."""
         if self.archive is None:
             if self.pieces is not None:
                 self.pieces.close()

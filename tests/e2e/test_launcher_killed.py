@@ -10,6 +10,8 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
+from common import keys
+
 from .cartpole_run import wait_until_training
 
 
@@ -50,9 +52,9 @@ def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path,
     with open(archive, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None  # finished: footer and summary are there
-        rollouts = sum(1 for _ in reader.iter_messages(topics=["lanebus/local/rollout/0"]))
+        rollouts = sum(1 for _ in reader.iter_messages(topics=[keys.rollout("local", 0)]))
     assert rollouts > 0
     (piece,) = json.loads((archive.parent / "archive-index.json").read_text())["pieces"]
     assert piece["state"] == "finished", piece
     recorded = json.loads((archive.parent / "recorder_summary.json").read_text())
-    assert recorded["counts"]["lanebus/local/rollout/0"] == rollouts
+    assert recorded["counts"][keys.rollout("local", 0)] == rollouts
