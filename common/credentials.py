@@ -11,7 +11,10 @@ nothing; only the launcher, which is the router itself, publishes control.
 - the **replay** user: ``lanebus replay`` onto a live run (any data key, never control).
 
 Every file is readable only by the user who started the run, found by the router's endpoint, and
-removed when the run ends. Anyone else cannot open a session at all.
+removed when the run ends. Anyone else cannot open a session at all. Each file names its launcher (host,
+pid and the pid's start time): a file whose launcher is gone (killed with SIGKILL, so it could not remove
+it) is never presented, since a later router on the same port is another run that would refuse it, and the
+next ``lanebus train`` deletes it.
 
     run = RunCredentials.create("tcp/127.0.0.1:7450", run="local")   # the launcher
     found = RunCredentials.find("tcp/127.0.0.1:7450")                 # a role (its own user) or a tool (monitor)
@@ -23,12 +26,13 @@ import json
 import os
 import re
 import secrets
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 
 from common.access import IDENTITIES
 
-__all__ = ["RunCredentials", "Credential", "credentials_dir", "ROLE_CREDENTIALS_ENV", "RUN_IDENTITIES"]
+__all__ = ["RunCredentials", "Credential", "credentials_dir", "remove_stale", "ROLE_CREDENTIALS_ENV", "RUN_IDENTITIES"]
 
 ROLE_CREDENTIALS_ENV = "LANEBUS_ROLE_CREDENTIALS"  # a role's own identity file, set by the launcher for each role
 # a local run's identities: its coordinator is the router itself and needs no user
@@ -62,20 +66,76 @@ class Credential:
     password: str
 
 
+def _start_time(pid: int) -> str | None:
+    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None where there is no
+    /proc; with the pid it tells the launcher from a later process that got its pid."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]  # the command name, in parentheses, may hold spaces
+
+
+def _owner() -> dict:
+    return {"host": socket.gethostname(), "pid": os.getpid(), "start": _start_time(os.getpid())}
+
+
+def _owner_alive(owner) -> bool:
+    """Whether the launcher that wrote a file still runs. A file with no owner (written before owners were
+    recorded) counts as gone; one from another host (a shared home) counts as alive: there is no telling."""
+    if not isinstance(owner, dict) or not isinstance(owner.get("pid"), int):
+        return False
+    if owner.get("host") != socket.gethostname():
+        return True
+    pid = owner["pid"]
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # someone else's process now has the pid: its start time below tells
+    start = _start_time(pid)
+    return start is None or owner.get("start") in (None, start)
+
+
 def _identity_file(endpoint: str, identity: str) -> Path:
     # not Path.with_suffix: the endpoint's dots ("127.0.0.1") would make it drop the port
     return credentials_dir() / f"{_stem(endpoint)}.{identity}.json"
 
 
 def _read(path: Path, endpoint: str, identity: str | None = None) -> tuple[Credential, str] | None:
-    """(credential, run) from an identity file of ``endpoint`` (and of ``identity``, if given), else None."""
+    """(credential, run) from an identity file of ``endpoint`` (and of ``identity``, if given) whose launcher
+    still runs, else None."""
     try:
         data = json.loads(path.read_text())
         if data.get("endpoint") != endpoint or (identity is not None and data.get("identity") != identity):
             return None
+        if not _owner_alive(data.get("owner")):
+            return None
         return Credential(str(data["user"]), str(data["password"])), str(data.get("run", ""))
     except (OSError, ValueError, KeyError, AttributeError):
         return None
+
+
+def remove_stale(folder: Path) -> list[Path]:
+    """Deletes the files of runs whose launcher is gone (identity files and their router's users file);
+    returns what it deleted. A file it cannot read or parse is left alone: it may be one being written."""
+    gone = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, dict) and not _owner_alive(data.get("owner")):
+            gone.append(path)
+    for path in gone:
+        path.unlink(missing_ok=True)
+    stems = {p.name.rsplit(".", 2)[0] for p in gone}
+    live = {p.name.rsplit(".", 2)[0] for p in folder.glob("*.json")}
+    users = [folder / f"{stem}.users" for stem in sorted(stems - live) if (folder / f"{stem}.users").exists()]
+    for path in users:
+        path.unlink(missing_ok=True)
+    return gone + users
 
 
 @dataclass(frozen=True)
@@ -118,9 +178,12 @@ class RunCredentials:
         folder = credentials_dir()
         folder.mkdir(parents=True, exist_ok=True)
         os.chmod(folder, 0o700)
+        remove_stale(folder)
+        owner = _owner()
         for identity, who in creds.users.items():
             _write_private(creds.file(identity), json.dumps({"endpoint": endpoint, "run": run, "identity": identity,
-                                                             "user": who.user, "password": who.password}))
+                                                             "user": who.user, "password": who.password,
+                                                             "owner": owner}))
         _write_private(creds.users_file, "".join(f"{c.user}:{c.password}\n" for c in creds.users.values()))
         return creds
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 
@@ -15,6 +16,19 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _own_credentials_dir(tmp_path_factory):
+    """The suite's runs write and find their bus credentials in a folder of their own, never the user's
+    (``$LANEBUS_CREDENTIALS_DIR``; subprocesses inherit it); tests that need one of their own set it again."""
+    before = os.environ.get("LANEBUS_CREDENTIALS_DIR")
+    os.environ["LANEBUS_CREDENTIALS_DIR"] = str(tmp_path_factory.mktemp("credentials"))
+    yield
+    if before is None:
+        os.environ.pop("LANEBUS_CREDENTIALS_DIR", None)
+    else:
+        os.environ["LANEBUS_CREDENTIALS_DIR"] = before
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
-"""A launcher killed with SIGKILL takes no role with it into orphanhood, and the archive is finished."""
+"""A launcher killed with SIGKILL takes no role with it into orphanhood, the archive is finished, and the run's
+leftover credentials are never presented to a later router on its port."""
 
 import json
 import os
@@ -11,6 +12,9 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from common import keys
+from common.bus import Bus
+from common.config import BusConfig
+from common.credentials import RunCredentials
 
 from .cartpole_run import wait_until_training
 
@@ -41,6 +45,7 @@ def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path,
         roles = _roles_of(tmp_path)
         assert len(roles) == 4, roles
         wait_until_training(tmp_path, "local", actors=(0,))  # the actor's rollouts are in the archive
+        assert RunCredentials.find(endpoint) is not None  # the run's monitor user, while it runs
     finally:
         os.kill(launcher.pid, signal.SIGKILL)
         launcher.wait()
@@ -58,3 +63,9 @@ def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path,
     assert piece["state"] == "finished", piece
     recorded = json.loads((archive.parent / "recorder_summary.json").read_text())
     assert recorded["counts"][keys.rollout("local", 0)] == rollouts
+    # it could not remove its credentials; they name a dead launcher now, so the next router there gets none
+    assert RunCredentials.find(endpoint) is None
+    cfg = BusConfig(connect=endpoint, listen=endpoint)
+    with Bus(cfg, "next", "router", 0, mode="router", listen=endpoint, token=False):
+        with Bus(cfg, "next", "monitor", 0, token=False) as joined:
+            assert joined.session.info.routers_zid()
