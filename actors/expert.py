@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.lane_safety import lane_change_clear
+
 __all__ = ["ExpertRules", "LaneSwitchExpert"]
 
 
@@ -62,22 +64,7 @@ class LaneSwitchExpert:
 
     def safe(self, ego, lane_index) -> bool:
         """Both gaps hold for every car in the lane, moving into it, or in the lane beyond (it may merge too)."""
-        r = self.rules
-        lane = ego.road.network.get_lane(lane_index)
-        s = lane.local_coordinates(ego.position)[0]
-        _from, _to, target = lane_index
-        beyond = (_from, _to, 2 * target - ego.lane_index[2])  # its cars may merge into the same lane meanwhile
-        for other in ego.road.vehicles:
-            if other is ego or not {other.lane_index, getattr(other, "target_lane_index", None)} & {lane_index, beyond}:
-                continue
-            ahead = lane.local_coordinates(other.position)[0] - s
-            if ahead >= 0:
-                gap, closing = ahead - other.LENGTH, ego.speed - other.speed
-            else:
-                gap, closing = -ahead - ego.LENGTH, other.speed - ego.speed
-            if gap < r.s0 + r.t_close * max(0.0, closing):
-                return False
-        return True
+        return lane_change_clear(ego, lane_index, lane_index[2] - ego.lane_index[2], self.rules.s0, self.rules.t_close)
 
     def select_action(self, obs=None) -> tuple[int, float]:
         ego = self.env.vehicle

@@ -68,6 +68,11 @@ class EnvConfig:
     set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]", above=0, at_most=40)
     crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)", at_least=0)
     lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun", at_least=0)
+    guard_gap_m: float = option(0.0, "lane switching, cruise-controlled ego: M > 0 refuses to start a lane "
+                                "change (the ego keeps its lane for that step) while a car in the target lane, "
+                                "or in the lane beyond it, is nearer than M m bumper to bumper plus 1 s per m/s "
+                                "of closing speed: a blind-spot guard; 0 (the default) lets every change start",
+                                at_least=0, at_most=50)
     mask_no_ops: bool = option(False, "lane switching: the policy chooses only among actions that do something "
                                       "(no lane change toward a side with no lane, which is 'stay' under another "
                                       "name); the masks travel in the rollouts and PPO, REINFORCE, ES and "
@@ -82,6 +87,9 @@ class EnvConfig:
         check_ranges(self, "env.")
         if self.mask_no_ops and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
             raise ConfigError(f"env.mask_no_ops is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, "
+                              f"env.variant 'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
+        if self.guard_gap_m > 0 and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
+            raise ConfigError(f"env.guard_gap_m is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, "
                               f"env.variant 'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
         if self.variant == "stock" and self.actions == "primitives":
             raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "

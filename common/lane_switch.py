@@ -42,6 +42,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from common.config import DEFAULT_TRAFFIC_SPEEDS, EnvConfig
 from common.fast_sim import SIMS, FastSimulation, kinematics_type
 from common.fast_vehicles import FAST_IDM_VEHICLE
+from common.lane_safety import lane_change_clear
 
 __all__ = ["CruiseControlVehicle", "KinematicsRoadObservation", "LaneGapsObservation", "LaneSwitchEnv", "gap_feature",
            "LaneSwitchFastEnv", "lane_switch_config", "PRIMITIVES", "StockHighwayEnv", "StockHighwayFastEnv",
@@ -99,9 +100,12 @@ class CruiseControlVehicle(MDPVehicle):
     idm_acceleration = IDMVehicle.acceleration
     desired_gap = IDMVehicle.desired_gap
     ACC_MAX_BRAKE = 6.0  # [m/s2] the cruise control's strongest braking
+    GUARD_T_CLOSE = 1.0  # [s] the lane-change guard's extra gap per m/s of closing speed
 
-    def __init__(self, *args, set_speed: float | None = None, **kwargs):
+    def __init__(self, *args, set_speed: float | None = None, guard_gap_m: float = 0.0, **kwargs):
         super().__init__(*args, **kwargs)
+        self.guard_gap_m = guard_gap_m
+        self.guarded = 0  # lane changes the guard refused
         # The set speed defaults to the top target speed (the road's limit); traffic is what slows it.
         self.speed_index = self.target_speeds.size - 1
         self.target_speed = float(set_speed) if set_speed else self.index_to_speed(self.speed_index)
@@ -112,6 +116,9 @@ class CruiseControlVehicle(MDPVehicle):
             action, tau = PRIMITIVES[action]
             if tau is not None:
                 self.KP_LATERAL = 1.0 / tau  # an instance attribute: this car's primitive, until the next one
+        if self.guard_gap_m > 0 and action in ("LANE_LEFT", "LANE_RIGHT") and not self.clear_to_change(action):
+            action = "IDLE"  # keeps the target lane (a change under way goes on)
+            self.guarded += 1
         before = self.target_lane_index
         target = self.target_speed
         super().act(action)  # target lane, steering, and acceleration toward the set speed
@@ -128,20 +135,31 @@ class CruiseControlVehicle(MDPVehicle):
             follow = min(follow, self.idm_acceleration(self, target_front))
         self.action["acceleration"] = max(min(self.action["acceleration"], follow), -self.ACC_MAX_BRAKE)
 
+    def clear_to_change(self, action: str) -> bool:
+        """The guard's test (common/lane_safety.py, min gap ``guard_gap_m``) on the lane ``action`` would
+        target, counted from the target lane as highway-env counts it; True where there is no lane."""
+        step = -1 if action == "LANE_LEFT" else 1
+        _from, _to, lane = self.target_lane_index
+        if not 0 <= lane + step < len(self.road.network.graph[_from][_to]):
+            return True
+        return lane_change_clear(self, (_from, _to, lane + step), step, self.guard_gap_m, self.GUARD_T_CLOSE)
+
 
 class CruiseLateralAction(DiscreteMetaAction):
     """Lateral meta-actions (or the seed's seven primitives) for a cruise-controlled ego car."""
 
-    def __init__(self, env, primitives: bool = False, set_speed: float | None = None, **kwargs):
+    def __init__(self, env, primitives: bool = False, set_speed: float | None = None, guard_gap_m: float = 0.0,
+                 **kwargs):
         super().__init__(env, **kwargs)
-        self.set_speed = set_speed
+        self.set_speed, self.guard_gap_m = set_speed, guard_gap_m
         if primitives:
             self.actions = dict(enumerate(PRIMITIVES))
             self.actions_indexes = {v: k for k, v in self.actions.items()}
 
     @property
     def vehicle_class(self):
-        return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds, set_speed=self.set_speed)
+        return functools.partial(CruiseControlVehicle, target_speeds=self.target_speeds, set_speed=self.set_speed,
+                                 guard_gap_m=self.guard_gap_m)
 
 
 def gap_feature(gap: float, range_m: float, near_m: float = 0.0) -> float:
@@ -242,7 +260,8 @@ class _LaneSwitch:
         self.observation_space = self.observation_type.space()
         options = {k: v for k, v in self.config["action"].items() if k != "type"}
         self.action_type = CruiseLateralAction(self, primitives=self.config["primitives"],
-                                               set_speed=self.config["set_speed"], **options)
+                                               set_speed=self.config["set_speed"],
+                                               guard_gap_m=self.config.get("guard_gap_m", 0.0), **options)
         self.action_space = self.action_type.space()
 
     def _create_vehicles(self) -> None:
@@ -268,10 +287,11 @@ class _LaneSwitch:
 
     def _reset(self) -> None:
         super()._reset()
-        self._changes_before = 0
+        self._changes_before = self._guarded_before = 0
 
     def _simulate(self, action=None) -> None:
         self._changes_before = self.vehicle.lane_changes
+        self._guarded_before = self.vehicle.guarded
         super()._simulate(action)
 
     def _lane_changed(self) -> bool:
@@ -289,6 +309,7 @@ class _LaneSwitch:
         info = super()._info(obs, action)
         info["lane_change"] = self._lane_changed()
         info["lane"] = int(self.vehicle.lane_index[2])
+        info["guarded"] = self.vehicle.guarded != self._guarded_before  # the guard refused this step's change
         info["action_mask"] = self.action_mask()
         return info
 
@@ -369,6 +390,7 @@ def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
         "set_speed": env.set_speed if mixed else None,
         "crash_penalty": env.crash_penalty,
         "lane_change_cost": env.lane_change_cost,
+        "guard_gap_m": env.guard_gap_m,
         "sim": env.sim,  # 'fast': common/fast_sim.py, the same episodes as highway-env's own code ('stock')
         "other_vehicles_type": FAST_IDM_VEHICLE if env.sim == "fast" else "highway_env.vehicle.behavior.IDMVehicle",
     }

@@ -1,0 +1,61 @@
+"""env.guard_gap_m: the ego does not start a lane change into a car beside it (the crash every learned
+policy's failures on lane switching were, by a look at them), and lets every other change start."""
+
+import pytest
+
+from common.config import ConfigError, EnvConfig
+from common.envs import crashed, make_env
+
+
+def _beside(guard: float, behind: float, sim: str = "fast", beyond: bool = False):
+    """The ego in the leftmost lane and one other car, ``behind`` m behind the ego's centre at its speed, in
+    the middle lane (or, ``beyond``, in the rightmost lane, moving into the middle one); the ego is told to
+    move right. Returns (crashed, guarded, the ego now heads for the middle lane)."""
+    env = make_env(EnvConfig(guard_gap_m=guard, sim=sim))
+    env.reset(seed=3)
+    u = env.unwrapped
+    ego, network = u.vehicle, u.road.network
+    _f, _t, _lane = ego.lane_index
+
+    def put(car, lane_id: int, s: float):
+        lane = network.get_lane((_f, _t, lane_id))
+        car.position, car.heading = lane.position(s, 0.0), lane.heading_at(s)
+        car.lane_index, car.lane = (_f, _t, lane_id), lane
+
+    s = ego.lane.local_coordinates(ego.position)[0]
+    put(ego, 0, s)
+    ego.target_lane_index = ego.lane_index
+    other = next(v for v in u.road.vehicles if v is not ego)
+    u.road.vehicles[:] = [ego, other]
+    put(other, 2 if beyond else 1, s - behind)
+    other.target_lane_index = (_f, _t, 1)
+    other.speed = other.target_speed = ego.speed
+    _obs, _r, _term, _trunc, info = env.step(u.action_type.actions_indexes["LANE_RIGHT"])
+    return crashed(info), bool(info["guarded"]), u.vehicle.target_lane_index[2] == 1
+
+
+@pytest.mark.parametrize("sim", ["fast", "stock"])
+def test_without_the_guard_the_ego_changes_into_a_car_beside_it_and_crashes(sim):
+    assert _beside(0.0, behind=1.0, sim=sim) == (True, False, True)
+
+
+@pytest.mark.parametrize("sim", ["fast", "stock"])
+def test_the_guard_refuses_that_change_and_the_ego_keeps_its_lane(sim):
+    assert _beside(2.0, behind=1.0, sim=sim) == (False, True, False)
+    assert _beside(2.0, behind=-4.0, sim=sim) == (False, True, False)  # beside it, a little ahead
+
+
+def test_the_guard_counts_a_car_two_lanes_over_that_moves_into_the_same_lane():
+    assert _beside(2.0, behind=1.0, beyond=True)[1:] == (True, False)
+
+
+def test_the_guard_lets_a_change_with_room_start():
+    assert _beside(2.0, behind=40.0) == (False, False, True)
+    assert _beside(2.0, behind=-40.0) == (False, False, True)
+
+
+def test_the_guard_is_only_for_the_cruise_controlled_ego():
+    with pytest.raises(ConfigError, match="guard_gap_m"):
+        EnvConfig(variant="stock", guard_gap_m=2.0)
+    with pytest.raises(ConfigError, match="--env.guard-gap-m -1.0 is out of range: it must be >= 0"):
+        EnvConfig(guard_gap_m=-1.0)
