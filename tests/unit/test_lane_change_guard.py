@@ -59,3 +59,14 @@ def test_the_guard_is_only_for_the_cruise_controlled_ego():
         EnvConfig(variant="stock", guard_gap_m=2.0)
     with pytest.raises(ConfigError, match="--env.guard-gap-m -1.0 is out of range: it must be >= 0"):
         EnvConfig(guard_gap_m=-1.0)
+
+
+def test_the_guard_never_refuses_the_experts_changes():
+    from actors.evaluate import play_episode
+    from actors.expert import LaneSwitchExpert
+
+    plain, guarded = make_env(EnvConfig()), make_env(EnvConfig(guard_gap_m=2.0))
+    for seed in (10_000, 10_001, 10_002):
+        a = play_episode(plain, LaneSwitchExpert(plain), seed)
+        b = play_episode(guarded, LaneSwitchExpert(guarded), seed)
+        assert a == b and a.lane_changes >= 1 and guarded.unwrapped.vehicle.guarded == 0
