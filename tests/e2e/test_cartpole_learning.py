@@ -28,7 +28,7 @@ def _train(tmp_path, endpoint, replay: str, seed: int) -> dict:
 @pytest.mark.parametrize("replay", ["uniform", "prioritized"])
 def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint, replay):
     # DQN on CartPole sometimes lands in a basin it does not leave within the budget (scores 150-300 all run
-    # long; 2 of about 8 CI runs, 1 of 12 runs here, 1 of 4 seeds trained in one process): a second seed is
+    # long; 2 of about 8 CI runs, none of 11 runs here, 1 of 4 seeds trained in one process): a second seed is
     # tried then, and its run must pass every check. Both failing is a failure.
     summary = _train(tmp_path, endpoint, replay, seed=0)
     if summary["eval"][0]["mean_return"] < 400:
