@@ -153,7 +153,8 @@ def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) ->
     here = Path(__file__).resolve().parent
     # the code the references' driving depends on, and this module's protocol (how an episode is scored)
     code = b"".join(p.read_bytes() for p in (here / "expert.py", here / "policies.py",
-                                            here.parent / "common" / "lane_switch.py", here.parent / "common" / "envs.py"))
+                                            here.parent / "common" / "lane_switch.py", here.parent / "common" / "envs.py",
+                                            here.parent / "common" / "lane_safety.py"))
     code += f"protocol {EVAL_PROTOCOL}".encode()
     # what the policy observes does not change how the references drive: one cache for every observation
     env = {k: v for k, v in to_dict(cfg.env).items() if k not in ("observation", "vehicles")}
