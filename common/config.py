@@ -85,12 +85,10 @@ class EnvConfig:
             raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
                               "weight > 0 and 0 < low <= high")
         check_ranges(self, "env.")
-        if self.mask_no_ops and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
-            raise ConfigError(f"env.mask_no_ops is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, "
-                              f"env.variant 'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
-        if self.guard_gap_m > 0 and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
-            raise ConfigError(f"env.guard_gap_m is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, "
-                              f"env.variant 'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
+        for name, on in (("mask_no_ops", self.mask_no_ops), ("guard_gap_m", self.guard_gap_m > 0)):
+            if on and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
+                raise ConfigError(f"env.{name} is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, env.variant "
+                                  f"'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
         if self.variant == "stock" and self.actions == "primitives":
             raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "
                               "'mixed' or 'uniform', not 'stock'")

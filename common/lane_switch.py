@@ -261,7 +261,7 @@ class _LaneSwitch:
         options = {k: v for k, v in self.config["action"].items() if k != "type"}
         self.action_type = CruiseLateralAction(self, primitives=self.config["primitives"],
                                                set_speed=self.config["set_speed"],
-                                               guard_gap_m=self.config.get("guard_gap_m", 0.0), **options)
+                                               guard_gap_m=self.config["guard_gap_m"], **options)
         self.action_space = self.action_type.space()
 
     def _create_vehicles(self) -> None:

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -63,3 +66,10 @@ def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, to
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.2)
+
+
+def credentials_of_a_dead_launcher(endpoint: str, run: str = "local") -> None:
+    """A real process writes a run's credential files for ``endpoint`` and dies without removing them, as a
+    launcher killed with SIGKILL does (into ``$LANEBUS_CREDENTIALS_DIR``)."""
+    code = f"import os; from common.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
+    subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], check=True, timeout=60)

@@ -1,19 +1,15 @@
 """Real Zenoh sessions on loopback: malformed input is counted, late joiners get weights, liveliness."""
 
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
+from conftest import credentials_of_a_dead_launcher
 
 from common import keys, wire
 from common.bus import Bus
 from common.config import BusConfig
 from common.credentials import RunCredentials
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _wait(pred, timeout=5.0):
@@ -91,8 +87,7 @@ def test_a_killed_runs_leftover_credentials_are_not_presented_to_the_next_router
     # a CI run failed so: a launcher killed with SIGKILL had left its files for a port, a later test's router
     # on that port (no auth) got the dead run's password from every client and refused them all
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))
-    code = f"import os; from common.credentials import RunCredentials; RunCredentials.create({endpoint!r}, 'local'); os._exit(0)"
-    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
+    credentials_of_a_dead_launcher(endpoint)
     assert list((tmp_path / "creds").glob("*.monitor.json")) and RunCredentials.find(endpoint) is None
     cfg = BusConfig(connect=endpoint, listen=endpoint)
     with Bus(cfg, "test", "router", 0, mode="router", listen=endpoint, token=False):

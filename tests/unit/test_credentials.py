@@ -4,15 +4,12 @@ another run, is not handed a password it refuses."""
 
 import json
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from conftest import credentials_of_a_dead_launcher
 
 from common.credentials import RUN_IDENTITIES, RunCredentials, remove_stale
 
-ROOT = Path(__file__).resolve().parents[2]
 EP = "tcp/127.0.0.1:7999"
 
 
@@ -20,12 +17,6 @@ EP = "tcp/127.0.0.1:7999"
 def creds_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("LANEBUS_CREDENTIALS_DIR", str(tmp_path / "creds"))
     return tmp_path / "creds"
-
-
-def _created_by_a_process_that_died(endpoint: str, run: str) -> None:
-    """A real launcher-like process writes the run's files and dies without removing them (as on SIGKILL)."""
-    code = f"import os; from common.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
-    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
 
 
 def test_a_live_launchers_files_are_found(creds_dir):
@@ -39,7 +30,7 @@ def test_a_live_launchers_files_are_found(creds_dir):
 
 
 def test_a_dead_launchers_files_are_never_presented(creds_dir, monkeypatch):
-    _created_by_a_process_that_died(EP, "local")
+    credentials_of_a_dead_launcher(EP, "local")
     assert len(list(creds_dir.glob("*.json"))) == len(RUN_IDENTITIES)  # left behind
     assert RunCredentials.find(EP) is None
     assert RunCredentials.find_monitor(EP) is None
@@ -66,13 +57,13 @@ def test_a_pid_taken_by_another_process_is_not_the_launcher(creds_dir):
 
 def test_the_next_run_sweeps_dead_runs_and_keeps_live_ones(creds_dir):
     dead = "tcp/127.0.0.1:7998"
-    _created_by_a_process_that_died(dead, "gone")
+    credentials_of_a_dead_launcher(dead, "gone")
     live = RunCredentials.create(EP, "local")  # sweeps as it starts
     names = sorted(p.name for p in creds_dir.iterdir())
     assert not [n for n in names if "7998" in n]
     assert len([n for n in names if "7999" in n]) == len(RUN_IDENTITIES) + 1  # identities and the users file
     (creds_dir / "half-written.json").write_text('{"endpoint": ')  # another launcher's file mid-write
-    _created_by_a_process_that_died(dead, "gone again")
+    credentials_of_a_dead_launcher(dead, "gone again")
     removed = remove_stale(creds_dir)
     assert sorted(p.name for p in removed) == sorted(
         [f"tcp_127.0.0.1_7998.{i}.json" for i in RUN_IDENTITIES] + ["tcp_127.0.0.1_7998.users"])
