@@ -32,10 +32,10 @@ from common.options import from_dict, to_dict
 from common.weights import load_checkpoint
 
 __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy_from_checkpoint",
-           "reference_specs", "policy_by_name", "evaluate_run", "compare", "beats", "format_eval"]
+           "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]
 
 
-EVAL_PROTOCOL = 1  # bump when how an episode is played or scored changes: it invalidates cached references
+EVAL_PROTOCOL = 2  # bump when how an episode is played or scored changes: it invalidates cached references
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,7 @@ class EvalResult:
     mean_speed: float
     lane_changes: float  # per episode
     mean_length: float
+    returns: tuple[float, ...] = ()  # per episode, in seed order: lets two policies be compared seed by seed
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -86,7 +87,7 @@ def summarize(name: str, episodes: list[Episode]) -> EvalResult:
                       float(np.mean([e.crashed for e in episodes])),
                       float(np.mean([e.mean_speed for e in episodes])),
                       float(np.mean([e.lane_changes for e in episodes])),
-                      float(np.mean([e.length for e in episodes])))
+                      float(np.mean([e.length for e in episodes])), tuple(float(x) for x in r))
 
 
 def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
@@ -215,9 +216,24 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     return results
 
 
+def paired(a: EvalResult, b: EvalResult) -> bool:
+    """Whether ``a`` and ``b`` carry per-episode returns of the same seeds (one evaluation), so differ seed by seed."""
+    return len(a.returns) == len(b.returns) == a.episodes == b.episodes > 1
+
+
 def compare(a: EvalResult, b: EvalResult, z: float = 2.0) -> tuple[float, float, str]:
-    """(mean return difference a - b, its standard error, 'beats' / 'below' beyond ``z`` of them, else 'ties')."""
-    diff, se = a.mean_return - b.mean_return, math.hypot(a.stderr_return, b.stderr_return)
+    """(mean return difference a - b, its standard error, 'beats' / 'below' beyond ``z`` of them, else 'ties').
+
+    Every policy of an evaluation plays the same seeds, so where both carry their per-episode returns the
+    standard error is that of the per-seed differences (a paired comparison: the traffic of a seed, which
+    moves every policy's return alike, cancels); otherwise the unpaired hypot of the two standard errors.
+    """
+    diff = a.mean_return - b.mean_return
+    if paired(a, b):
+        d = np.asarray(a.returns) - np.asarray(b.returns)
+        se = float(d.std() / math.sqrt(len(d) - 1))
+    else:
+        se = math.hypot(a.stderr_return, b.stderr_return)
     return diff, se, "beats" if diff > z * se else ("below" if -diff > z * se else "ties")
 
 
@@ -245,6 +261,8 @@ def format_eval(results: list[dict]) -> str:
     for t in trained:
         for ref in ("always-stay", best_constant, "expert"):
             if ref in by_name:
-                diff, se, verdict = compare(EvalResult(**t), EvalResult(**by_name[ref]))
-                rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} (s.e.) -> {verdict}")
+                a, b = EvalResult(**t), EvalResult(**by_name[ref])
+                diff, se, verdict = compare(a, b)
+                how = "paired s.e., seed by seed" if paired(a, b) else "s.e."
+                rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} ({how}) -> {verdict}")
     return "\n".join(dict.fromkeys(rows))  # a reference named twice prints once
