@@ -157,3 +157,19 @@ def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
     cfg = from_dict(RunConfig, load_toml(path))
     assert f"lanebus train --config deploy/configs/{path.name}" in path.read_text()
     assert cfg.steps > 0 and cfg.algo in ("dqn", "reinforce", "ppo", "es", "hillclimb")
+
+
+@pytest.mark.parametrize("guarded, base", [
+    ("lane_switch_dqn_guarded.toml", ["--config", "deploy/configs/lane_switch_dqn_50k.toml", "--env.guard-gap-m", "2"]),
+    ("lane_switch_ppo_guarded.toml", ["--config", "deploy/configs/lane_switch_ppo.toml",
+                                      "--env.observation", "kinematics+road", "--env.guard-gap-m", "2"])])
+def test_the_guarded_recipes_are_the_commands_their_figures_were_measured_with(guarded, base, monkeypatch):
+    """README's guard table was measured with `base`; the shipped recipe must resolve to the same run config."""
+    from common.options import to_dict
+    from deploy.cli import build_parser, resolve_config
+
+    monkeypatch.chdir(Path(__file__).parents[2])
+    parser = build_parser()
+    resolved = [to_dict(resolve_config(parser.parse_args(["train", *argv])))
+                for argv in (["--config", f"deploy/configs/{guarded}"], base)]
+    assert resolved[0] == resolved[1] and resolved[0]["env"]["guard_gap_m"] == 2.0
