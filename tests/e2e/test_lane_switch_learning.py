@@ -3,8 +3,10 @@
 By default the checkpoint keeps the best greedy-scoring weights (scored every 1000 updates on seeds 20000+,
 never the evaluation's). Five default runs led always-stay by 3.32, 3.08, 2.29, 2.95 (± 0.8: beyond two
 standard errors) and, in one fresh-clone CI run, 1.75 ± 1.20 (one crash in 30 episodes: a tie at 2 s.e.).
+Three more on seeds 0-2, compared seed by seed (paired), led by 2.29 +- 0.68, 3.17 +- 0.56 and 2.07 +- 0.64.
 So the test asks for what held in every run, a lead of more than one return point (0.75 m/s) with at most
-3 crashes in 30, and issue 6 stays open on the 2-s.e. margin.
+3 crashes in 30: a crash costs about 20 return points on its seed, and one in 30 episodes can bring the lead
+within two standard errors.
 """
 
 import json
