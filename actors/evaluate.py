@@ -80,10 +80,14 @@ def play_episode(env, policy, seed: int) -> Episode:
     return Episode(total, length, crashed(info), float(np.mean(speeds)) if speeds else math.nan, changes)
 
 
+def _stderr(x: np.ndarray) -> float:
+    """std / sqrt(n - 1) with the population std: the standard error of the mean of ``x``."""
+    return float(x.std() / math.sqrt(max(len(x) - 1, 1)))
+
+
 def summarize(name: str, episodes: list[Episode]) -> EvalResult:
     r = np.asarray([e.ret for e in episodes])
-    n = len(r)
-    return EvalResult(name, n, float(r.mean()), float(r.std()), float(r.std() / math.sqrt(max(n - 1, 1))),
+    return EvalResult(name, len(r), float(r.mean()), float(r.std()), _stderr(r),
                       float(np.mean([e.crashed for e in episodes])),
                       float(np.mean([e.mean_speed for e in episodes])),
                       float(np.mean([e.lane_changes for e in episodes])),
@@ -230,8 +234,7 @@ def compare(a: EvalResult, b: EvalResult, z: float = 2.0) -> tuple[float, float,
     """
     diff = a.mean_return - b.mean_return
     if paired(a, b):
-        d = np.asarray(a.returns) - np.asarray(b.returns)
-        se = float(d.std() / math.sqrt(len(d) - 1))
+        se = _stderr(np.asarray(a.returns) - np.asarray(b.returns))
     else:
         se = math.hypot(a.stderr_return, b.stderr_return)
     return diff, se, "beats" if diff > z * se else ("below" if -diff > z * se else "ties")
