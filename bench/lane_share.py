@@ -1,0 +1,85 @@
+"""Where a lane-switching policy drives: the share of its steps in each lane, and of each action.
+
+For each run folder given, the checkpoint's greedy policy plays the run's own evaluation seeds
+(``--eval.seed`` + k, k < ``--episodes``) on the run's env (its config.json, the guard and
+observation included); ``--expert`` adds the rule-based expert on the same seeds. At every decision
+step it counts the ego's lane (0 is the leftmost) and the action taken, and how many lane changes
+the guard refused (``info["guarded"]``). The README's guard table uses it to tell PPO's two end
+points apart: the runs about 1 below the expert spend 5-7% of their steps in the middle lane.
+
+    python bench/lane_share.py runs/ppo-g2-s* --expert           # one or more run folders
+    python bench/lane_share.py --episodes 100 runs/dqn-g2-s0-*
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from actors.evaluate import policy_by_name
+from common.config import LANE_SWITCH_ID, RunConfig
+from common.envs import make_env
+from common.options import from_dict
+
+
+def lane_share(cfg: RunConfig, name: str, checkpoint: Path | None, episodes: int) -> dict:
+    """Fractions of the decision steps per lane and per action, and refused lane changes per episode."""
+    env = make_env(cfg.env, seed=0)
+    policy = policy_by_name(name, env, cfg, checkpoint)
+    lanes, actions, guarded, steps = collections.Counter(), collections.Counter(), 0, 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=cfg.eval.seed + k)
+        done = False
+        while not done:
+            action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            lanes[int(env.unwrapped.vehicle.lane_index[2])] += 1
+            actions[int(action)] += 1
+            guarded += int(bool(info.get("guarded", False)))
+            steps += 1
+    env.close()
+    return {"lanes": {lane: c / steps for lane, c in sorted(lanes.items())},
+            "actions": {a: c / steps for a, c in sorted(actions.items())}, "guarded": guarded / episodes}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="lanebus run folders of lane switching (config.json and "
+                                                           "checkpoint.safetensors in each)")
+    parser.add_argument("--episodes", type=int, default=30, help="episodes per policy, the run's first evaluation "
+                                                                 "seeds (default: 30)")
+    parser.add_argument("--expert", action="store_true", help="also the rule-based expert, on the first run's env "
+                                                              "and seeds")
+    args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes {args.episodes}: must be >= 1")
+    torch.set_num_threads(1)
+    rows = []
+    for run in args.runs:
+        for name in ("config.json", "checkpoint.safetensors"):
+            if not (run / name).is_file():
+                raise SystemExit(f"{run}: no {name}; is it a finished lanebus run folder?")
+        cfg = from_dict(RunConfig, json.loads((run / "config.json").read_text()))
+        if cfg.env.id != LANE_SWITCH_ID:
+            raise SystemExit(f"{run}: env {cfg.env.id!r}; lane shares are for {LANE_SWITCH_ID}")
+        rows.append((run.name, cfg, "trained", run / "checkpoint.safetensors"))
+    if args.expert:
+        rows.append(("expert", rows[0][1], "expert", None))
+    print("| policy | steps in lane 0, 1, 2 (0: leftmost) | actions 0, 1, 2 | refused changes per episode |")
+    print("|---|---|---|---|")
+    for label, cfg, name, checkpoint in rows:
+        r = lane_share(cfg, name, checkpoint, args.episodes)
+        share = lambda d: ", ".join(f"{100 * d.get(i, 0.0):.0f}%" for i in range(max(d, default=-1) + 1))  # noqa: E731
+        print(f"| {label} | {share(r['lanes'])} | {share(r['actions'])} | {r['guarded']:.2f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
