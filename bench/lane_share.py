@@ -49,6 +49,11 @@ def lane_share(cfg: RunConfig, name: str, checkpoint: Path | None, episodes: int
             "actions": {a: c / steps for a, c in sorted(actions.items())}, "guarded": guarded / episodes}
 
 
+def percents(shares: dict[int, float]) -> str:
+    """'42%, 6%, 52%': the shares of indices 0..max, a missing index as 0%."""
+    return ", ".join(f"{100 * shares.get(i, 0.0):.0f}%" for i in range(max(shares, default=-1) + 1))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="lanebus run folders of lane switching (config.json and "
@@ -76,8 +81,7 @@ def main() -> int:
     print("|---|---|---|---|")
     for label, cfg, name, checkpoint in rows:
         r = lane_share(cfg, name, checkpoint, args.episodes)
-        share = lambda d: ", ".join(f"{100 * d.get(i, 0.0):.0f}%" for i in range(max(d, default=-1) + 1))  # noqa: E731
-        print(f"| {label} | {share(r['lanes'])} | {share(r['actions'])} | {r['guarded']:.2f} |", flush=True)
+        print(f"| {label} | {percents(r['lanes'])} | {percents(r['actions'])} | {r['guarded']:.2f} |", flush=True)
     return 0
 
 
