@@ -31,7 +31,7 @@ from common.envs import crashed, env_spec, make_env
 from common.options import from_dict, to_dict
 from common.weights import load_checkpoint
 
-__all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy_from_checkpoint",
+__all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
            "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]
 
 
@@ -94,12 +94,16 @@ def summarize(name: str, episodes: list[Episode]) -> EvalResult:
                       float(np.mean([e.length for e in episodes])), tuple(float(x) for x in r))
 
 
-def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
-    state, _meta = load_checkpoint(path)
+def greedy_policy(cfg: RunConfig, state: dict, env):
+    """The run's greedy policy with the network weights ``state`` (masked as it trained, env.mask_no_ops)."""
     obs_shape, n_actions = env_spec(env)
     policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.eval.seed, greedy=True)
     policy.net.load_state_dict(state)
     return EnvMasked(policy, env) if cfg.env.mask_no_ops else policy
+
+
+def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
+    return greedy_policy(cfg, load_checkpoint(path)[0], env)
 
 
 def reference_specs(env) -> list[tuple[str, tuple]]:

@@ -28,26 +28,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from actors.evaluate import policy_by_name
-from actors.policies import EnvMasked, behaviour_policy
+from actors.evaluate import greedy_policy, policy_by_name
 from common import keys, wire
 from common.archive_index import read_archive
 from common.config import LANE_SWITCH_ID, RunConfig
-from common.envs import env_spec, make_env
+from common.envs import make_env
 from common.options import from_dict
-from common.weights import load_into
+from common.weights import from_message
 
 
 def lane_share(cfg: RunConfig, name: str, checkpoint: Path | None, episodes: int, weights=None) -> dict:
     """Fractions of the decision steps per lane and per action, refused lane changes per episode and the
     mean return; ``weights`` (a Weights message) instead of ``name``'s policy: the run's own network."""
     env = make_env(cfg.env, seed=0)
-    if weights is None:
-        policy = policy_by_name(name, env, cfg, checkpoint)
-    else:
-        net_policy = behaviour_policy(cfg, *env_spec(env), greedy=True)
-        load_into(net_policy.net, weights)
-        policy = EnvMasked(net_policy, env) if cfg.env.mask_no_ops else net_policy
+    policy = (policy_by_name(name, env, cfg, checkpoint) if weights is None
+              else greedy_policy(cfg, from_message(weights), env))
     lanes, actions, guarded, steps, total = collections.Counter(), collections.Counter(), 0, 0, 0.0
     for k in range(episodes):
         obs, _ = env.reset(seed=cfg.eval.seed + k)

@@ -89,7 +89,7 @@ def sb3_model(cfg, env, seed: int, n_envs: int):
                seed=seed, device="cpu", verbose=0)
 
 
-def run_sb3(cfg, steps: int, seed: int, eval_seed: int, episodes: int, n_envs: int) -> dict:
+def run_sb3(cfg, steps: int, seed: int, episodes: int, n_envs: int) -> dict:
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -106,7 +106,7 @@ def run_sb3(cfg, steps: int, seed: int, eval_seed: int, episodes: int, n_envs: i
     model.learn(total_timesteps=steps)
     train_s = time.monotonic() - start
     eval_env = make_env(cfg.env)
-    result = summarize(f"sb3 {cfg.algo} (greedy)", [play_episode(eval_env, _SB3Greedy(model), eval_seed + k)
+    result = summarize(f"sb3 {cfg.algo} (greedy)", [play_episode(eval_env, _SB3Greedy(model), cfg.eval.seed + k)
                                                     for k in range(episodes)])
     return {"eval": result.as_dict(), "train_seconds": train_s, "steps": steps}
 
@@ -174,7 +174,7 @@ def main() -> int:
     actors = auto_actor_count(args.actors or cfg.actors)
     runs = []
     for seed in args.seeds:
-        sb3 = run_sb3(cfg, args.steps, seed, cfg.eval.seed, args.episodes, actors)
+        sb3 = run_sb3(cfg, args.steps, seed, args.episodes, actors)
         print(f"seed {seed}: sb3 trained in {sb3['train_seconds']:.0f} s", flush=True)
         lb = run_lanebus(args.algo, args.steps, seed, args.out, args.episodes, actors, extra)
         print(f"seed {seed}: lanebus trained in {lb['train_seconds']:.0f} s", flush=True)
