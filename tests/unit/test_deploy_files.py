@@ -162,7 +162,8 @@ def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
 @pytest.mark.parametrize("guarded, base", [
     ("lane_switch_dqn_guarded.toml", ["--config", "deploy/configs/lane_switch_dqn_50k.toml", "--env.guard-gap-m", "2"]),
     ("lane_switch_ppo_guarded.toml", ["--config", "deploy/configs/lane_switch_ppo.toml",
-                                      "--env.observation", "kinematics+road", "--env.guard-gap-m", "2"])])
+                                      "--env.observation", "kinematics+road", "--env.guard-gap-m", "2",
+                                      "--ppo.entropy-coef", "0.1"])])
 def test_the_guarded_recipes_are_the_commands_their_figures_were_measured_with(guarded, base, monkeypatch):
     """README's guard table was measured with `base`; the shipped recipe must resolve to the same run config."""
     from common.options import to_dict
