@@ -18,7 +18,7 @@ import torch
 from actors.exploration import Constant
 from common.algorithms import algorithm, hidden_sizes
 from common.envs import action_mask
-from common.networks import masked_logits, policy_network, q_network
+from common.networks import MASKED_LOGIT, OneObservation, masked_logits, policy_network, q_network
 from common.weights import load_into
 
 __all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "EnvMasked",
@@ -30,6 +30,7 @@ class EpsilonGreedyPolicy:
 
     def __init__(self, net: torch.nn.Module, n_actions: int, epsilon, seed: int = 0):
         self.net, self.n_actions, self.epsilon = net, n_actions, epsilon
+        self.forward = OneObservation(net)
         self.rng = np.random.default_rng(seed)
         self.steps = 0
         self.version = -1
@@ -38,10 +39,11 @@ class EpsilonGreedyPolicy:
         load_into(self.net, weights)
         self.version = int(weights.version)
 
-    @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> int:
-        q = self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
-        return int(masked_logits(q, mask).argmax().item())
+        q = self.forward(obs)
+        if mask is not None:
+            q = np.where(np.asarray(mask, bool), q, np.float32(MASKED_LOGIT))
+        return int(q.argmax())
 
     def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
         eps = float(self.epsilon(self.steps))
@@ -58,6 +60,7 @@ class SoftmaxPolicy:
 
     def __init__(self, net: torch.nn.Module, seed: int = 0, greedy: bool = False):
         self.net, self.greedy_mode = net, greedy
+        self.forward = OneObservation(net)
         self.generator = torch.Generator().manual_seed(seed)
         self.version = -1
 
@@ -67,7 +70,7 @@ class SoftmaxPolicy:
 
     @torch.no_grad()
     def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
-        logits = masked_logits(self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0], mask)
+        logits = masked_logits(torch.from_numpy(self.forward(obs)), mask)
         logp = torch.log_softmax(logits, dim=0)
         if self.greedy_mode:
             action = int(logits.argmax().item())

@@ -1,0 +1,89 @@
+"""What an actor's action costs: torch's batch-of-one forward against the numpy one actors use now.
+
+For the lane-switch networks (the DQN Q-network, its dueling form and the policy network, MLP
+256-256 on the 5x5 kinematics), alternated in one run, each timed over ``--calls`` observations per
+repeat, median (min-max) over ``--repeats``:
+
+- **torch**: ``net(torch.as_tensor(obs).unsqueeze(0))[0]`` under ``no_grad``, then the argmax (the
+  actors' forward before ``common.networks.OneObservation``);
+- **numpy**: ``OneObservation(net)(obs)``, then the argmax;
+
+and, for scale, one step of the default lane-switch env with a mostly-stay policy. One torch thread.
+
+    python bench/policy_forward.py                 # about 20 s
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from common.config import EnvConfig
+from common.envs import make_env, stay_action
+from common.networks import OneObservation, policy_network, q_network, set_single_thread
+
+
+def torch_argmax(net, obs) -> int:
+    with torch.no_grad():
+        return int(net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].argmax())
+
+
+def per_call_us(fn, observations) -> float:
+    t0 = time.perf_counter()
+    for obs in observations:
+        fn(obs)
+    return (time.perf_counter() - t0) / len(observations) * 1e6
+
+
+def env_step_us(steps: int, seed: int) -> float:
+    env = make_env(EnvConfig(), seed=seed)
+    stay, n = stay_action(env), int(env.action_space.n)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(stay if rng.random() < 0.9 else int(rng.integers(n)))
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--calls", type=int, default=3000, help="forwards per network and repeat (default: 3000)")
+    p.add_argument("--repeats", type=int, default=5, help="alternated repeats (default: 5)")
+    p.add_argument("--env-steps", type=int, default=300, help="env steps timed for scale (default: 300)")
+    args = p.parse_args(argv)
+    if args.calls < 1 or args.repeats < 1 or args.env_steps < 1:
+        p.error("--calls, --repeats and --env-steps must be at least 1")
+    set_single_thread()
+    torch.manual_seed(0)
+    nets = {"DQN Q-network": q_network((5, 5), 3, (256, 256)),
+            "dueling Q-network": q_network((5, 5), 3, (256, 256), dueling=True),
+            "policy network": policy_network((5, 5), 3, (256, 256))}
+    observations = np.random.default_rng(0).normal(size=(args.calls, 5, 5)).astype(np.float32)
+    times = {(name, kind): [] for name in nets for kind in ("torch", "numpy")}
+    for _ in range(args.repeats):
+        for name, net in nets.items():
+            forward = OneObservation(net)
+            times[(name, "torch")].append(per_call_us(lambda o: torch_argmax(net, o), observations))
+            times[(name, "numpy")].append(per_call_us(lambda o: int(forward(o).argmax()), observations))
+    step = env_step_us(args.env_steps, 0)
+    print(f"us per action, median (min-max) of {args.repeats} repeats of {args.calls}; one lane-switch env step: "
+          f"{step:.0f} us")
+    print("| network | torch | numpy | torch / numpy | torch, share of an env step | numpy, share |")
+    print("|---|---|---|---|---|---|")
+    for name in nets:
+        t, n = times[(name, "torch")], times[(name, "numpy")]
+        ratios = [a / b for a, b in zip(t, n)]
+        print(f"| {name} | {statistics.median(t):.0f} ({min(t):.0f}-{max(t):.0f}) | {statistics.median(n):.0f} "
+              f"({min(n):.0f}-{max(n):.0f}) | {statistics.median(ratios):.1f} | {statistics.median(t) / step:.1%} "
+              f"| {statistics.median(n) / step:.1%} |")
+
+
+if __name__ == "__main__":
+    main()
