@@ -86,12 +86,11 @@ def value_network(obs_shape: tuple[int, ...], hidden: tuple[int, ...]) -> nn.Seq
     return mlp(obs_shape, 1, hidden)
 
 
-
 class OneObservation:
     """``net(obs[None])[0]`` for one observation, computed in numpy: what an actor does every env step.
 
-    torch spends most of a batch-of-one forward of these small MLPs in per-op dispatch (about 170 us
-    an action here for the lane-switch net, against about 30 us in numpy: ``bench/policy_forward.py``).
+    torch spends most of a batch-of-one forward of these small MLPs in per-op dispatch (about 2.2x
+    numpy's time for the lane-switch nets: ``bench/policy_forward.py``).
     It knows the networks of this module (:func:`mlp` and :class:`DuelingQ`); any other network runs
     through torch. The weights are read from the module at every call, so loads of any kind (
     ``load_state_dict``, ES's ``vector_to_parameters``) are always seen. The outputs equal torch's to
@@ -103,8 +102,8 @@ class OneObservation:
     """
 
     def __init__(self, net: nn.Module):
-        self.net = net
-        if isinstance(net, DuelingQ):
+        self.net, self.dueling = net, isinstance(net, DuelingQ)
+        if self.dueling:
             trunk = self._plan(net.trunk)
             self.plan = None if trunk is None else (trunk, net.value, net.advantage)
         else:
@@ -120,16 +119,20 @@ class OneObservation:
         for i, layer in enumerate(layers):
             if isinstance(layer, nn.Linear) and layer.bias is not None:
                 plan.append([layer, False])
-            elif isinstance(layer, nn.ReLU) and plan and i > 0 and isinstance(layers[i - 1], nn.Linear):
+            elif isinstance(layer, nn.ReLU) and plan and isinstance(layers[i - 1], nn.Linear):
                 plan[-1][1] = True
             else:
                 return None
         return plan or None
 
     @staticmethod
-    def _run(plan, h: np.ndarray) -> np.ndarray:
+    def _linear(layer: nn.Linear, h: np.ndarray) -> np.ndarray:
+        return h @ layer.weight.detach().numpy().T + layer.bias.detach().numpy()
+
+    @classmethod
+    def _run(cls, plan, h: np.ndarray) -> np.ndarray:
         for linear, relu in plan:
-            h = h @ linear.weight.detach().numpy().T + linear.bias.detach().numpy()
+            h = cls._linear(linear, h)
             if relu:
                 np.maximum(h, 0.0, out=h)
         return h
@@ -139,9 +142,9 @@ class OneObservation:
             with torch.no_grad():
                 return self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
         h = np.asarray(obs, np.float32).reshape(-1)
-        if isinstance(self.net, DuelingQ):
+        if self.dueling:
             trunk, value, advantage = self.plan
             h = np.maximum(self._run(trunk, h), 0.0)
-            adv = self._run([[advantage, False]], h)
-            return self._run([[value, False]], h) + adv - adv.mean(dtype=np.float32)
+            adv = self._linear(advantage, h)
+            return self._linear(value, h) + adv - adv.mean(dtype=np.float32)
         return self._run(self.plan, h)
