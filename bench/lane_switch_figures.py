@@ -2,7 +2,8 @@
 
 Runs `lanebus train` for each experiment one after another (each uses every
 core), or with ``--collect`` only reads run folders already there, then prints
-a markdown table (greedy policy and references on the same 30 fixed seeds, mean
+a markdown table (greedy policy and references on the same fixed seeds, 100 by default and 30
+when the README's tables were taken; mean
 ± standard error, crash rate, mean speed, lane changes) and draws the learning
 curves into a PNG (deploy/plot.py, as `lanebus plot` does).
 

@@ -36,7 +36,7 @@ def test_dqn_reaches_400_on_cartpole(tmp_path, endpoint, replay):
         summary = _train(tmp_path, endpoint, replay, seed=1)
         print(f"seed 0 ended at {first:.1f}; seed 1 at {summary['eval'][0]['mean_return']:.1f}")
     trained = summary["eval"][0]
-    assert trained["episodes"] == 30  # the default evaluation: 30 fixed seeds
+    assert trained["episodes"] == 100  # the default evaluation: 100 fixed seeds
     assert trained["mean_return"] >= 400, summary["eval"]
     assert summary["learner"]["ingest/seq_gaps"] == 0
     assert summary["learner"]["select/scores"] >= 10  # the config's checkpoint selection ran

@@ -65,4 +65,4 @@ def test_a_killed_run_resumes_and_learns_as_far(tmp_path, endpoint):
     assert learner["learner/restarts"] == 1 and learner["learner/env_steps"] >= 40000
     assert learner["catch_up/refilled_steps"] > 0
     trained = summary["eval"][0]
-    assert trained["episodes"] == 30 and trained["mean_return"] >= 400, summary["eval"]
+    assert trained["episodes"] == 100 and trained["mean_return"] >= 400, summary["eval"]

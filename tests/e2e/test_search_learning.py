@@ -24,7 +24,7 @@ def test_search_reaches_300_on_cartpole(tmp_path, endpoint, algo):
     (run_dir,) = list(tmp_path.glob(f"{algo}-*"))
     summary = json.loads((run_dir / "summary.json").read_text())
     trained, learner = summary["eval"][0], summary["learner"]
-    assert trained["episodes"] == 30  # the default evaluation: 30 fixed seeds
+    assert trained["episodes"] == 100  # the default evaluation: 100 fixed seeds
     assert trained["mean_return"] >= 300, summary["eval"]
     # every score reached the learner and was used: no gaps, no stale or short generations
     assert learner["learner/finished"] == 1.0 and learner["learner/env_steps"] >= 100_000
