@@ -240,8 +240,8 @@ class BusConfig:
 @dataclass(frozen=True)
 class EvalConfig:
     episodes: int = option(100, "evaluation episodes at the end of training (every reference plays the same seeds; "
-                                "on lane switching a DQN policy crashes in about 1 or 2 of 100 episodes, and with 30 one "
-                                "crash widens the standard error enough to hide a real lead)", at_least=1)
+                                "on lane switching the default DQN crashes in 0 to about 4 of 100 episodes, and with 30 "
+                                "one crash widens the standard error enough to hide a real lead)", at_least=1)
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
     select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
                                      "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "
