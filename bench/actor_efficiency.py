@@ -18,7 +18,9 @@ For each N (``--actors-list``, default 1 and 2) and each repeat, alternated in o
 While a lanebus run trains, /proc is sampled every 0.25 s for the CPU time (user + system) of each
 role process, so the table also says what share of the cores the learner, the recorder, the launcher
 and the actors took in the same window, and how long the actors waited on credit
-(``actor/credit_wait_s``).
+(``actor/credit_wait_s``). For the actors the main thread (the env loop) is also sampled on its own
+(``/proc/<pid>/task/<pid>/stat``; ``time.thread_time()`` in a bare process), so the table says what
+share of an actor's CPU its Zenoh threads took.
 
 Ratio = lanebus ÷ bare for the same N (goal ≥ 0.9); scaling = lanebus steps/s against N. Medians over
 ``--repeats``, with the spread (min–max).
@@ -61,15 +63,15 @@ stay, n = stay_action(env), env.action_space.n
 rng = np.random.default_rng(seed)
 print("ready", flush=True)
 sys.stdin.readline()
-steps, start, cpu = 0, time.monotonic(), time.process_time()
+steps, start, cpu, main = 0, time.monotonic(), time.process_time(), time.thread_time()
 while time.monotonic() - start < seconds:
     action = stay if rng.random() < 0.9 else int(rng.integers(n))
     _, _, terminated, truncated, _ = env.step(action)
     steps += 1
     if terminated or truncated:
         env.reset()
-print(json.dumps({"steps": steps, "seconds": time.monotonic() - start, "cpu_s": time.process_time() - cpu}),
-      flush=True)
+print(json.dumps({"steps": steps, "seconds": time.monotonic() - start, "cpu_s": time.process_time() - cpu,
+                  "main_thread_cpu_s": time.thread_time() - main}), flush=True)
 """
 
 
@@ -86,17 +88,22 @@ def run_bare(n: int, seconds: float, env_id: str, seed: int) -> dict:
         p.stdin.flush()
     results = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
     return {"steps_per_s": sum(r["steps"] / r["seconds"] for r in results), "per_process": results,
-            "cores": {"actor": sum(r["cpu_s"] / r["seconds"] for r in results)},
+            "cores": {"actor": sum(r["cpu_s"] / r["seconds"] for r in results),
+                      "actor main thread": sum(r["main_thread_cpu_s"] / r["seconds"] for r in results)},
             "steps_per_cpu_s": sum(r["steps"] for r in results) / sum(r["cpu_s"] for r in results)}
 
 
 class CpuSampler:
-    """CPU seconds (user + system) of every process below ``root`` over time, by role, from /proc."""
+    """CPU seconds (user + system) of every process below ``root`` over time, by role, from /proc.
+
+    For the actors also their main threads alone (``/proc/<pid>/task/<pid>/stat``: the env loop), so the
+    rest of an actor's CPU is its Zenoh threads and the interpreter's own."""
 
     def __init__(self, root: int, period: float = 0.25):
         self.root, self.period = root, period
         self.samples: list[tuple[float, dict[str, float]]] = []  # (unix time, role -> cumulative CPU s)
-        self._last: dict[int, tuple[str, float]] = {}  # pid -> (role, CPU s at its last sample)
+        # pid -> (role, CPU s at its last sample); -pid -> an actor's main thread alone
+        self._last: dict[int, tuple[str, float]] = {}
         self._stop = threading.Event()
         self._tick = os.sysconf("SC_CLK_TCK")
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -147,6 +154,13 @@ class CpuSampler:
             cpu = (int(fields[11]) + int(fields[12])) / self._tick
             role = self._last.get(pid, (self._role(cmd), 0.0))[0]
             self._last[pid] = (role, cpu)
+            if role == "actor":  # its main thread (the env loop) apart from Zenoh's threads
+                try:
+                    with open(f"/proc/{pid}/task/{pid}/stat") as f:
+                        main = f.read().rsplit(")", 1)[1].split()
+                    self._last[-pid] = ("actor main thread", (int(main[11]) + int(main[12])) / self._tick)
+                except OSError:
+                    pass
         totals: dict[str, float] = {}
         for role, cpu in self._last.values():  # a process that ended keeps its last count
             totals[role] = totals.get(role, 0.0) + cpu
@@ -211,6 +225,11 @@ def run_lanebus(n: int, steps: int, out: Path, label: str, flags: list[str], see
             "updates": learner["learner/updates"], "cores": {r: c / span for r, c in used.items()}}
 
 
+def _main_share(res: dict) -> float:
+    """The share of the actors' CPU time their main threads took (the rest: Zenoh's and other threads)."""
+    return res["cores"].get("actor main thread", 0.0) / max(res["cores"].get("actor", 0.0), 1e-9)
+
+
 def _median(xs: list[float]) -> str:
     return f"{statistics.median(xs):.1f} ({min(xs):.1f}–{max(xs):.1f})"
 
@@ -255,15 +274,17 @@ def main() -> int:
     print(f"\nenv steps/s, median (min–max) of {args.repeats} repeats; {os.cpu_count()} cores; "
           f"load average at the end {os.getloadavg()[0]:.2f}\n")
     print("| N | system | env steps/s | ÷ bare | learner/steps_per_s | whole life | cores: actors | "
-          "steps per actor CPU-s | actor time: env, policy, send, credit wait | cores: learner, recorder, launcher |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "steps per actor CPU-s | actor CPU in the main thread | actor time: env, policy, send, credit wait | "
+          "cores: learner, recorder, launcher |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     table = {}
     for n in args.actors_list:
         bares = results[("bare", n)]
         bare = [x["steps_per_s"] for x in bares]
         print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | | | "
               f"{statistics.median(x['cores']['actor'] for x in bares):.2f} | "
-              f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | | |")
+              f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | "
+              f"{statistics.median(_main_share(x) for x in bares):.3f} | | |")
         for label, _ in variants:
             rs = results[(label, n)]
             rate = [x["steps_per_s"] for x in rs]
@@ -276,11 +297,14 @@ def main() -> int:
             print(f"| {n} | {label} | {_median(rate)} | {statistics.median(ratios):.2f} "
                   f"({min(ratios):.2f}–{max(ratios):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
                   f"{_median([x['whole_life_steps_per_s'] for x in rs])} | "
-                  f"{cores['actor']:.2f} | {per_cpu:.1f} | {times} | "
+                  f"{cores['actor']:.2f} | {per_cpu:.1f} | {statistics.median(_main_share(x) for x in rs):.3f} | "
+                  f"{times} | "
                   + ", ".join(f"{cores[k]:.2f}" for k in ("learner", "recorder", "launcher")) + " |")
             table[f"{label}/{n}"] = {"ratio_median": statistics.median(ratios), "ratios": ratios, "runs": rs,
                                      "bare": bares}
     print("\nsteps per actor CPU-s: env steps/s over the CPU the actor processes used (threads included); "
+          "actor CPU in the main thread: the share of that CPU the main threads (the env loop) took, the rest "
+          "being Zenoh's threads and the interpreter's; "
           "actor time: the fraction of each actor's wall time (mean over actors) in env.step and reset, "
           "the policy, building and sending pieces, and waiting on credit; cores: CPU seconds per second of the "
           "steady window (all actors together).")
