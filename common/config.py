@@ -311,7 +311,7 @@ class CollectConfig:
 class RunConfig:
     run: str = option("local", "run name: the key prefix lanebus/<run>/ and the run folder name")
     algo: str = option("dqn", algo_help(), choices=tuple(ALGORITHMS))
-    steps: int = option(8000, "env-step budget of the whole run (all actors together)", at_least=1)
+    steps: int = option(16000, "env-step budget of the whole run (all actors together)", at_least=1)
     actors: int = option(0, "actor processes (0: one per core; the resolved number is written to config.json; "
                             "more than this machine holds needs --force-actors)", at_least=0, at_most=4096)
     actor_ids: int = option(0, "actor ids the learner accepts data from, 0..N-1 (0: N = --actors); raise it for "
