@@ -27,7 +27,7 @@ from deploy.plot import plot_archives
 
 CURVES_TITLE = "lane switching: mean return of the last 20 episodes"
 
-# name -> `lanebus train` flags; "default" is each algorithm's default budget (8000 env steps). The long DQN
+# name -> `lanebus train` flags; "default" is each algorithm's default budget (16000 env steps). The long DQN
 # runs keep their last weights (--eval.select-every 0), as they did when the README's table was measured.
 EXPERIMENTS = {
     "default": {algo: ["--algo", algo] for algo in ("dqn", "reinforce", "ppo", "hillclimb", "es")},
