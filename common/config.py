@@ -240,8 +240,9 @@ class BusConfig:
 @dataclass(frozen=True)
 class EvalConfig:
     episodes: int = option(100, "evaluation episodes at the end of training (every reference plays the same seeds; "
-                                "on lane switching the default DQN crashes in 0 to about 4 of 100 episodes, and with 30 "
-                                "one crash widens the standard error enough to hide a real lead)", at_least=1)
+                                "on lane switching the default DQN crashes in 0 to 2.5 of 100 episodes in seven runs of "
+                                "eight, 7 in the eighth, and with 30 one crash widens the standard error enough to hide a "
+                                "real lead)", at_least=1)
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
     select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
                                      "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "
