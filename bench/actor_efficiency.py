@@ -137,6 +137,12 @@ class CpuSampler:
                 kids.setdefault(ppid, []).append(int(pid))
         return kids
 
+    def _cpu_s(self, stat_path: str) -> float:
+        """User + system CPU seconds from a /proc stat file (a process's or one thread's)."""
+        with open(stat_path) as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / self._tick
+
     def _sample(self) -> None:
         kids, todo, seen = self._children(), [self.root], []
         while todo:
@@ -145,20 +151,16 @@ class CpuSampler:
             todo.extend(kids.get(pid, []))
         for pid in seen:
             try:
-                with open(f"/proc/{pid}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
+                cpu = self._cpu_s(f"/proc/{pid}/stat")
                 with open(f"/proc/{pid}/cmdline") as f:
                     cmd = f.read().split("\0")
             except OSError:
                 continue
-            cpu = (int(fields[11]) + int(fields[12])) / self._tick
             role = self._last.get(pid, (self._role(cmd), 0.0))[0]
             self._last[pid] = (role, cpu)
             if role == "actor":  # its main thread (the env loop) apart from Zenoh's threads
                 try:
-                    with open(f"/proc/{pid}/task/{pid}/stat") as f:
-                        main = f.read().rsplit(")", 1)[1].split()
-                    self._last[-pid] = ("actor main thread", (int(main[11]) + int(main[12])) / self._tick)
+                    self._last[-pid] = ("actor main thread", self._cpu_s(f"/proc/{pid}/task/{pid}/stat"))
                 except OSError:
                     pass
         totals: dict[str, float] = {}

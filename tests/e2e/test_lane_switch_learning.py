@@ -8,8 +8,8 @@ the default 100 seeds by 0.93-2.59, seven of the eight beyond two paired standar
 crashes, +0.93 +- 0.79). At 8000 steps, the default before, five runs led by 1.47-2.37 on 200 seeds and by
 0.98-2.07 on 100. So the test asks for what held in every run on 100 seeds: a lead of more than half a return
 point, at most 10 crashes in 100 and an ego faster than always-stay's by 1 m/s, which a policy that learned
-nothing (always-stay itself: 0, always-right: -0.8, random: -9) never meets. It takes about 7 minutes here:
-training, then the references on 100 seeds.
+nothing (always-stay itself: 0, always-right: -0.8, random: -9) never meets. It takes about 6 minutes here
+(344-367 s in fresh-clone CI runs): training, then the references on 100 seeds.
 """
 
 import json
