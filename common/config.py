@@ -68,10 +68,12 @@ class EnvConfig:
     set_speed: float = option(30.0, "mixed: the ego's comfortable cruise set speed v_set [m/s]", above=0, at_most=40)
     crash_penalty: float = option(5.0, "mixed: reward subtracted on the step the ego crashes (the episode ends)", at_least=0)
     lane_change_cost: float = option(0.0, "mixed: reward subtracted per lane change begun", at_least=0)
-    guard_gap_m: float = option(0.0, "lane switching, cruise-controlled ego: M > 0 refuses to start a lane "
-                                "change (the ego keeps its lane for that step) while a car in the target lane, "
-                                "or in the lane beyond it, is nearer than M m bumper to bumper plus 1 s per m/s "
-                                "of closing speed: a blind-spot guard; 0 (the default) lets every change start",
+    guard_gap_m: float = option(2.0, "lane switching, lanebus's cruise-controlled ego (variants 'mixed' and "
+                                "'uniform'): a blind-spot guard; a lane change is not started (the ego keeps "
+                                "its lane for that step) while a car in the target lane, or in the lane beyond "
+                                "it, is nearer than M m bumper to bumper plus 1 s per m/s of closing speed; 0 "
+                                "lets every change start (the task until 2026-12-20); highway-env's own ego "
+                                "(variant 'stock') and other envs have no guard and ignore it",
                                 at_least=0, at_most=50)
     mask_no_ops: bool = option(False, "lane switching: the policy chooses only among actions that do something "
                                       "(no lane change toward a side with no lane, which is 'stay' under another "
@@ -85,10 +87,9 @@ class EnvConfig:
             raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
                               "weight > 0 and 0 < low <= high")
         check_ranges(self, "env.")
-        for name, on in (("mask_no_ops", self.mask_no_ops), ("guard_gap_m", self.guard_gap_m > 0)):
-            if on and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
-                raise ConfigError(f"env.{name} is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, env.variant "
-                                  f"'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
+        if self.mask_no_ops and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
+            raise ConfigError(f"env.mask_no_ops is for lane switching with lanebus's ego ({LANE_SWITCH_ID}, env.variant "
+                              f"'mixed' or 'uniform'); this env is {self.id!r}, variant {self.variant!r}")
         if self.variant == "stock" and self.actions == "primitives":
             raise ConfigError("env.actions='primitives' needs the cruise-controlled ego: env.variant "
                               "'mixed' or 'uniform', not 'stock'")
@@ -240,9 +241,9 @@ class BusConfig:
 @dataclass(frozen=True)
 class EvalConfig:
     episodes: int = option(100, "evaluation episodes at the end of training (every reference plays the same seeds; "
-                                "on lane switching the default DQN crashes in 0 to 2.5 of 100 episodes in seven runs of "
-                                "eight, 7 in the eighth, and with 30 one crash widens the standard error enough to hide a "
-                                "real lead)", at_least=1)
+                                "100 because a crash costs about 25 return points on its seed: without the lane-change "
+                                "guard the default DQN crashed in up to 7 of 100 episodes, and on 30 one crash widens "
+                                "the standard error enough to hide a real lead)", at_least=1)
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
     select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
                                      "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "

@@ -390,7 +390,7 @@ def lane_switch_config(env: EnvConfig = EnvConfig()) -> dict:
         "set_speed": env.set_speed if mixed else None,
         "crash_penalty": env.crash_penalty,
         "lane_change_cost": env.lane_change_cost,
-        "guard_gap_m": env.guard_gap_m,
+        "guard_gap_m": env.guard_gap_m if env.variant != "stock" else 0.0,  # highway-env's own ego has no guard
         "sim": env.sim,  # 'fast': common/fast_sim.py, the same episodes as highway-env's own code ('stock')
         "other_vehicles_type": FAST_IDM_VEHICLE if env.sim == "fast" else "highway_env.vehicle.behavior.IDMVehicle",
     }

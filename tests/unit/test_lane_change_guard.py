@@ -1,5 +1,6 @@
 """env.guard_gap_m: the ego does not start a lane change into a car beside it (the crash every learned
-policy's failures on lane switching were, by a look at them), and lets every other change start."""
+policy's failures on lane switching were, by a look at them), and lets every other change start. It is on
+(2 m) by default; 0 turns it off."""
 
 import pytest
 
@@ -54,9 +55,14 @@ def test_the_guard_lets_a_change_with_room_start():
     assert _beside(2.0, behind=-40.0) == (False, False, True)
 
 
-def test_the_guard_is_only_for_the_cruise_controlled_ego():
-    with pytest.raises(ConfigError, match="guard_gap_m"):
-        EnvConfig(variant="stock", guard_gap_m=2.0)
+def test_the_guard_is_on_by_default_and_only_for_the_cruise_controlled_ego():
+    assert EnvConfig().guard_gap_m == 2.0
+    assert make_env(EnvConfig()).unwrapped.vehicle.guard_gap_m == 2.0
+    # highway-env's own ego has no guard, and other envs have no lane changes: the default does not stop them
+    stock = make_env(EnvConfig(variant="stock"))
+    stock.reset(seed=0)
+    assert not hasattr(stock.unwrapped.vehicle, "guard_gap_m")
+    assert make_env(EnvConfig(id="CartPole-v1")).action_space.n == 2
     with pytest.raises(ConfigError, match="--env.guard-gap-m -1.0 is out of range: it must be >= 0"):
         EnvConfig(guard_gap_m=-1.0)
 
@@ -65,7 +71,7 @@ def test_the_guard_never_refuses_the_experts_changes():
     from actors.evaluate import play_episode
     from actors.expert import LaneSwitchExpert
 
-    plain, guarded = make_env(EnvConfig()), make_env(EnvConfig(guard_gap_m=2.0))
+    plain, guarded = make_env(EnvConfig(guard_gap_m=0.0)), make_env(EnvConfig(guard_gap_m=2.0))
     for seed in (10_000, 10_001, 10_002):
         a = play_episode(plain, LaneSwitchExpert(plain), seed)
         b = play_episode(guarded, LaneSwitchExpert(guarded), seed)
