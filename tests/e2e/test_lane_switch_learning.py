@@ -9,8 +9,8 @@ errors (0.35-0.38). Without the guard the same eight crashed in 0-7% and led by 
 of them a tie. So the test asks for the issue's verdict, "beats" (a lead beyond two paired standard errors),
 and for a lead of more than one return point, at most 2 crashes in 100 and an ego faster than always-stay's
 by 1 m/s, which a policy that learned nothing (always-stay itself: 0, always-right: -1.2, random: -1.7 with
-the guard) never meets. It takes about 6 minutes here (344-367 s in fresh-clone CI runs before the guard):
-training, then the references on 100 seeds.
+the guard) never meets. It takes about 6 minutes here (345 s in a fresh-clone CI run with the guard; 344-367 s
+before it): training, then the references on 100 seeds.
 """
 
 import json
