@@ -252,6 +252,9 @@ class Learner(Role):
 
     def _save_checkpoint(self) -> None:
         t, sel = self.trainer, self.selector
+        if self.scores is not None and self.scores.close(t.network):  # an open request's weights, played here
+            log.info("new best greedy score %.2f after %d updates (an open request, played by the learner)",
+                     sel.best_score, sel.best_updates)
         sel.maybe_score(t.updates, t.network, force=True)  # the last weights compete too
         best = sel.best_state is not None
         save_checkpoint(self.folder.checkpoint, sel.best_state if best else t.state_dict(),

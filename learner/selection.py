@@ -15,17 +15,23 @@ copy. Who plays them (``--eval.select-by``, resolved by :func:`scored_by`):
   that training does not use. One request is open at a time, actors take turns, and a request
   whose episodes have not all come back within ``3 * select_every`` updates is abandoned.
 
-The last weights are always scored by the learner itself (the actors are stopping by then).
+The last weights are always scored by the learner itself (the actors are stopping by then), and
+so, at the budget, are the episodes of a request still open (:meth:`ActorScores.close`), so the
+checkpoint written then is the best of every scoring asked for; pieces that come back later are
+counted in ``select/late`` and change nothing.
 
     selector = BestWeights(make_env(cfg.env), cfg.eval)
     selector.maybe_score(trainer.updates, net)                   # the learner plays
     scores = ActorScores(cfg.eval, selector)                     # or an actor does:
     request = scores.request(updates, version, state_dict, actor_ids)   # -> fields for the Weights message
     scores.observe(rollout_msg)                                  # each piece that comes back
+    scores.close(net)                                            # at the budget: the learner ends the open one
     state = selector.best_state or trainer.state_dict()
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import torch
@@ -131,14 +137,15 @@ class ActorScores:
         self.cfg, self.best = cfg, best
         self.open: _Request | None = None
         self._turn = 0
-        self.requested = self.abandoned = self.ignored = 0
+        self.requested = self.abandoned = self.ignored = self.late = self.closed_open = 0
+        self.closed = False
 
     def request(self, updates: int, version: int, state: dict[str, torch.Tensor],
                 actor_ids: list[int]) -> dict[str, int] | None:
         """If a scoring is due and none is open: open one for these weights (kept as a copy) and return the
         Weights fields that ask the next actor in turn to play it; else None."""
         self._expire(updates)
-        if self.open is not None or not actor_ids or not self.best.due(updates):
+        if self.closed or self.open is not None or not actor_ids or not self.best.due(updates):
             return None
         actor = sorted(actor_ids)[self._turn % len(actor_ids)]
         self._turn += 1
@@ -158,6 +165,9 @@ class ActorScores:
         k = int(msg.score_episode) - 1
         if k < 0 or not (msg.terminated or msg.truncated):
             return False
+        if self.closed:
+            self.late += 1  # after the checkpoint: the learner played what was still open itself
+            return False
         req = self.open
         if (req is None or msg.actor_id != req.actor or msg.policy_version != req.version
                 or k >= self.cfg.select_episodes or k in req.returns):
@@ -169,6 +179,23 @@ class ActorScores:
         self.open = None
         return self.best.offer(float(np.mean(list(req.returns.values()))), req.updates, req.state)
 
+    def close(self, net: torch.nn.Module) -> bool:
+        """At the budget, before the checkpoint: no more requests, and the learner plays the open request's
+        missing episodes itself (``net``: a network of the same shape, left as it is) and offers its score.
+        True if that made a new best."""
+        self.closed, req, self.open = True, self.open, None
+        if req is None:
+            return False
+        self.closed_open += 1
+        best = self.best
+        player = copy.deepcopy(net)
+        player.load_state_dict(req.state)
+        for k in range(self.cfg.select_episodes):
+            if k not in req.returns:
+                req.returns[k] = greedy_return(best.env, player, SELECTION_SEED + k, best.masked)
+        return best.offer(float(np.mean(list(req.returns.values()))), req.updates, req.state)
+
     def metrics(self) -> dict[str, float]:
         return {"select/requested": float(self.requested), "select/abandoned": float(self.abandoned),
-                "select/ignored": float(self.ignored), "select/open": float(self.open is not None)}
+                "select/ignored": float(self.ignored), "select/open": float(self.open is not None),
+                "select/late": float(self.late), "select/closed_by_learner": float(self.closed_open)}

@@ -1,8 +1,9 @@
 """Checkpoint selection played by the actors (`--eval.select-by auto` on lane switching with DQN).
 
-A real `lanebus train` run; then, from its archive, every scoring an actor played is checked
-against the learner's own scoring function on the same weights and seeds, so an actor's score is
-the score the learner would have computed, and the checkpoint holds the best-scoring weights.
+A real `lanebus train` run; then, from its archive, every scoring asked for and the last weights are
+scored with the learner's own scoring function on the same weights and seeds: an actor's episodes have
+exactly those returns, and the checkpoint (written at the budget, when the learner plays a request still
+open itself) holds the first of the best-scoring weights.
 """
 
 import json
@@ -34,8 +35,10 @@ def test_actors_play_the_selection_episodes_and_their_scores_are_the_learners(tm
     (run_dir,) = list(tmp_path.glob("sel-*"))
     learner = json.loads((run_dir / "summary.json").read_text())["learner"]
     assert learner["select/requested"] >= 3 and learner["select/abandoned"] == 0 and learner["select/ignored"] == 0
-    completed = learner["select/scores"] - 1  # the last weights are scored by the learner itself
-    assert completed >= learner["select/requested"] - 1  # at most the last request was still open
+    # every request was scored: by its actor, or (one still open at the budget) by the learner, and the
+    # last weights by the learner itself
+    closed = learner["select/closed_by_learner"]
+    assert learner["select/scores"] == learner["select/requested"] + 1 and closed <= 1
 
     weights, requests, episodes = {}, {}, defaultdict(dict)
     for m in read_messages(run_dir / "archive.mcap"):
@@ -54,28 +57,32 @@ def test_actors_play_the_selection_episodes_and_their_scores_are_the_learners(tm
     assert len(requests) == learner["select/requested"]
     assert {requests[v].score_actor for v in requests} == {0, 1}  # the actors take turns
     played = {v: eps for v, eps in episodes.items() if len(eps) == EPISODES}
-    assert len(played) == completed
+    assert len(played) >= learner["select/requested"] - closed
 
     env = make_env(EnvConfig())
     net = q_network(tuple(env.observation_space.shape), 3, (256, 256))
-    scores = {}
-    for version, eps in played.items():
-        load_into(net, requests[version])
-        for k, ret in eps.items():
-            assert ret == pytest.approx(greedy_return(env, net, SELECTION_SEED + k), abs=1e-9), (version, k)
-        scores[version] = sum(eps.values()) / EPISODES
-    # the checkpoint is the best of the scorings: the actors', or the learner's own of the last weights
-    best = max(scores.values())
+    # each request's weights and the last ones, scored here as the learner scores them; an actor's
+    # episodes must have exactly those returns
+    last = weights[max(weights)]
+    assert last.learner_updates == learner["learner/updates"]
+    candidates = [requests[v] for v in sorted(requests)] + [last]
+    scores = []
+    for w in candidates:
+        load_into(net, w)
+        returns = [greedy_return(env, net, SELECTION_SEED + k) for k in range(EPISODES)]
+        for k, ret in episodes.get(w.version, {}).items():
+            assert ret == pytest.approx(returns[k], abs=1e-9), (w.version, k)
+        scores.append(sum(returns) / EPISODES)
+    best = max(scores)
     state, header = load_checkpoint(run_dir / "checkpoint.safetensors")
-    print(f"actor scorings {sorted(scores.items())}, best {learner['select/best_score']:.3f} after "
-          f"{header['selected_updates']} of {learner['learner/updates']} updates")
-    if header["selected_updates"] == learner["learner/updates"]:
-        assert learner["select/best_score"] >= best - 1e-9
-        return
+    print(f"scorings {[(w.learner_updates, round(s, 3)) for w, s in zip(candidates, scores)]}, best "
+          f"{learner['select/best_score']:.3f} after {header['selected_updates']} of {learner['learner/updates']} "
+          f"updates, {closed:.0f} open request finished by the learner, {learner['select/late']:.0f} late pieces")
+    # the checkpoint holds the first of the best-scoring weights, and the summary agrees with it
     assert learner["select/best_score"] == pytest.approx(best, abs=1e-9)
-    (version,) = [v for v, score in scores.items() if score == pytest.approx(best, abs=1e-9)][:1]
-    assert header["selected_updates"] == requests[version].learner_updates
-    expected = {t.name: wire.to_numpy(t.array) for t in requests[version].tensors}
+    kept = next(w for w, s in zip(candidates, scores) if s == pytest.approx(best, abs=1e-9))
+    assert header["selected_updates"] == kept.learner_updates == learner["select/best_updates"]
+    expected = {t.name: wire.to_numpy(t.array) for t in kept.tensors}
     assert set(state) == set(expected)
     for name, value in state.items():
         assert (value.numpy() == expected[name]).all(), name

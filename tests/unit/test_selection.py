@@ -69,3 +69,36 @@ def test_actor_scores_one_request_at_a_time_and_only_what_was_asked():
     assert scores.request(200, 4, state, [0, 1])["score_actor"] == 1
     assert scores.request(501, 9, state, [0, 1]) is not None
     assert scores.metrics()["select/abandoned"] == 1 and scores.metrics()["select/requested"] == 3
+
+
+def test_at_the_budget_the_learner_plays_the_open_request_and_later_pieces_change_nothing():
+    """The checkpoint is written at the budget: a request still open then is finished by the learner, on the
+    weights it was asked with, so the best kept is the best of every scoring asked for."""
+    from types import SimpleNamespace
+
+    from learner.selection import SELECTION_SEED, ActorScores, greedy_return
+
+    env = make_env(EnvConfig(id="CartPole-v1"))
+    cfg = EvalConfig(select_every=10, select_episodes=2)
+    best = BestWeights(env, cfg)
+    scores = ActorScores(cfg, best)
+    always_left, balancer = _linear([0.0, 0.0, 0.0, 0.0]), _linear([0.0, 0.0, 1.0, 1.0])
+    assert scores.request(10, 1, always_left.state_dict(), [0]) is not None
+    assert scores.observe(SimpleNamespace(actor_id=0, policy_version=1, score_episode=1, episode_return=9.0,
+                                          terminated=True, truncated=False)) is False  # 1 of 2 back
+    acting = _linear([0.0, 0.0, 0.0, 0.0])
+    with torch.no_grad():
+        acting[-1].weight.copy_(balancer[-1].weight)  # the learner trained on since the request
+    acting_before = {k: v.clone() for k, v in acting.state_dict().items()}
+    assert best.best_state is None
+    assert scores.close(acting)  # the learner plays episode 2 with the request's weights: always-left
+    expected = (9.0 + greedy_return(env, always_left, SELECTION_SEED + 1)) / 2
+    assert best.best_score == expected and best.best_updates == 10
+    assert all(torch.equal(acting.state_dict()[k], v) for k, v in acting_before.items())  # left as it was
+    assert scores.request(30, 3, balancer.state_dict(), [0]) is None  # closed: no new requests
+    assert not scores.observe(SimpleNamespace(actor_id=0, policy_version=1, score_episode=2, episode_return=500.0,
+                                              terminated=False, truncated=True))
+    m = scores.metrics()
+    assert m["select/late"] == 1 and m["select/closed_by_learner"] == 1 and m["select/ignored"] == 0
+    assert best.best_score == expected
+    assert not ActorScores(cfg, BestWeights(env, cfg)).close(acting)  # nothing open: nothing to play
