@@ -11,9 +11,13 @@ accident); what no rule names is allowed:
 | actor       | rollout/*, fitness/*, metrics/actor/**                     |                                    | alive/actor/**    |
 | recorder    | metrics/recorder/**                                        |                                    | alive/recorder/** |
 | monitor     | nothing: it subscribes and queries only                    | nothing                            | none              |
-| replay      | every data key above but control (``lanebus replay``)       | nothing                            | none              |
+| replay      | rollout/*, fitness/*, metrics/** of this run; any other run's keys but control (``lanebus replay``) | nothing | none |
 
-``replay`` exists only in a local run's per-run credentials (common/credentials.py); the shipped deploy
+``replay`` (``lanebus replay`` onto a live run) may feed the run's learner archived experience and its
+monitor archived metrics, but never speak as its learner: weights, credit, generation and status steer the
+live actors and launcher, and a replayed (or forged) one would, until the learner's next (a credit with a
+huge limit lets an actor run ahead of the updates). Under another run name (``lanebus replay --run NEW``)
+no rule of this run applies. ``replay`` exists only in a local run's per-run credentials (common/credentials.py); the shipped deploy
 configs (deploy/zenoh/, made by deploy/zenoh_configs.py) have the other five. The coordinator of a local
 run is the router itself, whose own messages no rule applies to. Zenoh applies a rule when the rule's key
 expression includes the message's, so a put on a wildcard expression (``lanebus/r/*``) escapes every deny
@@ -27,7 +31,7 @@ from __future__ import annotations
 
 from common import keys
 
-__all__ = ["DEPLOY_IDENTITIES", "IDENTITIES", "PUTS", "SERVES", "TOKENS", "access_control"]
+__all__ = ["DEPLOY_IDENTITIES", "IDENTITIES", "PUTS", "SERVES", "TOKENS", "access_control", "may_put"]
 
 # every identity lanebus knows; DEPLOY_IDENTITIES are the ones the shipped router configs admit
 IDENTITIES = ("coordinator", "learner", "actor", "recorder", "monitor", "replay")
@@ -43,8 +47,8 @@ def _suffix(key: str) -> str:
 # key (under lanebus/<run>/) -> the identities that alone may put or delete on it
 PUTS = {
     _suffix(keys.control(_RUN)): ("coordinator",),
-    **{_suffix(k): ("learner", "replay") for k in (keys.weights(_RUN), keys.credit(_RUN), keys.generation(_RUN),
-                                                    keys.status(_RUN))},
+    **{_suffix(k): ("learner",) for k in (keys.weights(_RUN), keys.credit(_RUN), keys.generation(_RUN),
+                                           keys.status(_RUN))},
     **{_suffix(k): ("actor", "replay") for k in (keys.rollouts(_RUN), keys.all_fitness(_RUN))},
     **{_suffix(keys.role_metrics(_RUN, role)): (identity, "replay")
        for identity, role in (("coordinator", "launcher"), ("learner", "learner"), ("actor", "actor"),
@@ -63,6 +67,30 @@ NO_TOKEN_NO_QUERYABLE = ("monitor", "replay")
 
 _KINDS = {"put": (PUTS, ["put", "delete"]), "serve": (SERVES, ["declare_queryable", "reply"]),
           "token": (TOKENS, ["liveliness_token"])}
+
+
+def may_put(identity: str, key: str, run: str) -> bool:
+    """Whether a run's router (for ``run``) lets ``identity`` put on the concrete ``key``: what the rules
+    :func:`access_control` makes say, for a caller that wants to know before it sends (``lanebus replay``)."""
+    prefix = keys.run_prefix(run) + "/"
+    if not key.startswith(prefix):
+        return identity not in READ_ONLY  # no rule of this run names another run's keys
+    suffix = key.removeprefix(prefix)
+    for pattern, owners in PUTS.items():
+        if _matches(suffix, pattern):
+            return identity in owners
+    return identity not in READ_ONLY
+
+
+def _matches(suffix: str, pattern: str) -> bool:
+    """Zenoh's inclusion for the patterns PUTS uses: ``*`` one chunk, ``**`` any number (at the end)."""
+    parts, want = suffix.split("/"), pattern.split("/")
+    for i, chunk in enumerate(want):
+        if chunk == "**":
+            return True
+        if i >= len(parts) or (chunk != "*" and chunk != parts[i]):
+            return False
+    return len(parts) == len(want)
 
 
 def access_control(users: dict[str, str], run: str | None = None) -> dict:

@@ -25,6 +25,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from common import keys
+from common.access import may_put
 from common.archive import ArchivedMessage, ArchiveError, channel_counts, check_archive, read_messages
 from common.archive_index import archive_pieces
 from common.bus import Bus, BusError
@@ -168,6 +169,14 @@ def _target(topic: str, cfg: ReplayConfig) -> tuple[str, str] | str:
     return key, family
 
 
+def _refusal(family: str, live_run: str) -> str:
+    """Why the live run's router refuses the replay user's ``family`` messages (common/access.py)."""
+    if family == "control":
+        return f"control (the router of the live run {live_run} lets only its launcher publish on {keys.control(live_run)})"
+    return (f"{family} (the router of the live run {live_run} lets only its learner publish on {family}: "
+            f"replayed, it would steer the live actors; --run NEW replays under another name)")
+
+
 def _total(paths: list[str], cfg: ReplayConfig) -> int | None:
     """How many messages will be handled, from finished files' summaries (None when a file has none, or a
     time range makes the count unknowable without reading)."""
@@ -186,7 +195,6 @@ def replay(paths: list[str], cfg: ReplayConfig, progress: bool = True) -> Replay
     """Publish the messages of ``paths`` (checked with :func:`replay_config` or ``check_archive``) onto
     ``cfg.bus.connect``; returns what was published per family and what was skipped, and why."""
     credential, live_run = _credential(cfg.bus)
-    refused = keys.control(live_run) if live_run else None  # a run's router lets only its launcher send control
     result = ReplayResult(len(paths), cfg.bus.connect, cfg.run, cfg.speed)
     try:
         # no shared memory: a burst's big payloads would be lost to a slow local subscriber once replay leaves
@@ -216,9 +224,8 @@ def replay(paths: list[str], cfg: ReplayConfig, progress: bool = True) -> Replay
                 key, family = target
                 bar.update()
                 bar.set_postfix_str(f"{at:.1f} s of archive", refresh=False)
-                if key == refused:
-                    result.skipped[f"control (the router of the live run {live_run} lets only its launcher "
-                                   f"publish on {refused})"] += 1
+                if live_run and not may_put("replay", key, live_run):  # its router would drop it unseen
+                    result.skipped[_refusal(family, live_run)] += 1
                     continue
                 if shown is None:
                     shown, wall0 = at, time.monotonic()  # the pace counts from the first message sent

@@ -50,8 +50,8 @@ def router(endpoint):
 def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, token: bool = True,
                      timeout: float = 60.0) -> Bus:
     """A Bus into a run that `train()` is starting, as the run's ``role`` identity (what that role gets; a role
-    lanebus has no identity for, e.g. "intruder", gets the replay user's: an insider who may put any data, never
-    control): waits until the launcher has written them and its router is up."""
+    lanebus has no identity for, e.g. "intruder", gets the replay user's: an insider who may put experience and
+    metrics, never the learner's keys or control): waits until the launcher has written them and its router is up."""
     from common.bus import BusError
     from common.credentials import RUN_IDENTITIES, RunCredentials
 

@@ -71,7 +71,7 @@ data:
             ]
           },
           {
-            "id": "put-only-by-learner-replay",
+            "id": "put-only-by-learner",
             "messages": [
               "put",
               "delete"
@@ -84,8 +84,7 @@ data:
               "lanebus/*/weights",
               "lanebus/*/credit",
               "lanebus/*/generation",
-              "lanebus/*/status",
-              "lanebus/*/metrics/learner/**"
+              "lanebus/*/status"
             ]
           },
           {
@@ -116,6 +115,20 @@ data:
             "permission": "deny",
             "key_exprs": [
               "lanebus/*/metrics/launcher/**"
+            ]
+          },
+          {
+            "id": "put-only-by-learner-replay",
+            "messages": [
+              "put",
+              "delete"
+            ],
+            "flows": [
+              "ingress"
+            ],
+            "permission": "deny",
+            "key_exprs": [
+              "lanebus/*/metrics/learner/**"
             ]
           },
           {
@@ -290,7 +303,7 @@ data:
           },
           {
             "rules": [
-              "put-only-by-learner-replay"
+              "put-only-by-learner"
             ],
             "subjects": [
               "coordinator",
@@ -316,6 +329,17 @@ data:
             ],
             "subjects": [
               "learner",
+              "actor",
+              "recorder",
+              "monitor"
+            ]
+          },
+          {
+            "rules": [
+              "put-only-by-learner-replay"
+            ],
+            "subjects": [
+              "coordinator",
               "actor",
               "recorder",
               "monitor"
@@ -468,7 +492,7 @@ data:
             ]
           },
           {
-            "id": "put-only-by-learner-replay",
+            "id": "put-only-by-learner",
             "messages": [
               "put",
               "delete"
@@ -481,8 +505,7 @@ data:
               "lanebus/*/weights",
               "lanebus/*/credit",
               "lanebus/*/generation",
-              "lanebus/*/status",
-              "lanebus/*/metrics/learner/**"
+              "lanebus/*/status"
             ]
           },
           {
@@ -513,6 +536,20 @@ data:
             "permission": "deny",
             "key_exprs": [
               "lanebus/*/metrics/launcher/**"
+            ]
+          },
+          {
+            "id": "put-only-by-learner-replay",
+            "messages": [
+              "put",
+              "delete"
+            ],
+            "flows": [
+              "ingress"
+            ],
+            "permission": "deny",
+            "key_exprs": [
+              "lanebus/*/metrics/learner/**"
             ]
           },
           {
@@ -687,7 +724,7 @@ data:
           },
           {
             "rules": [
-              "put-only-by-learner-replay"
+              "put-only-by-learner"
             ],
             "subjects": [
               "coordinator",
@@ -713,6 +750,17 @@ data:
             ],
             "subjects": [
               "learner",
+              "actor",
+              "recorder",
+              "monitor"
+            ]
+          },
+          {
+            "rules": [
+              "put-only-by-learner-replay"
+            ],
+            "subjects": [
+              "coordinator",
               "actor",
               "recorder",
               "monitor"
@@ -867,7 +915,7 @@ data:
             ]
           },
           {
-            "id": "put-only-by-learner-replay",
+            "id": "put-only-by-learner",
             "messages": [
               "put",
               "delete"
@@ -880,8 +928,7 @@ data:
               "lanebus/*/weights",
               "lanebus/*/credit",
               "lanebus/*/generation",
-              "lanebus/*/status",
-              "lanebus/*/metrics/learner/**"
+              "lanebus/*/status"
             ]
           },
           {
@@ -912,6 +959,20 @@ data:
             "permission": "deny",
             "key_exprs": [
               "lanebus/*/metrics/launcher/**"
+            ]
+          },
+          {
+            "id": "put-only-by-learner-replay",
+            "messages": [
+              "put",
+              "delete"
+            ],
+            "flows": [
+              "ingress"
+            ],
+            "permission": "deny",
+            "key_exprs": [
+              "lanebus/*/metrics/learner/**"
             ]
           },
           {
@@ -1086,7 +1147,7 @@ data:
           },
           {
             "rules": [
-              "put-only-by-learner-replay"
+              "put-only-by-learner"
             ],
             "subjects": [
               "coordinator",
@@ -1112,6 +1173,17 @@ data:
             ],
             "subjects": [
               "learner",
+              "actor",
+              "recorder",
+              "monitor"
+            ]
+          },
+          {
+            "rules": [
+              "put-only-by-learner-replay"
+            ],
+            "subjects": [
+              "coordinator",
               "actor",
               "recorder",
               "monitor"

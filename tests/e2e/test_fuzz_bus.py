@@ -1,11 +1,13 @@
-"""Issue 8's attack, as a test: a client that knows the schema and holds the run's role credentials (an
-insider: without them it could not even connect, see tests/integration/test_auth.py) throws, during a
-CartPole DQN run, every well-formed malicious message of the issue's table, STOP and FINISHED included, and
-10,000+ random and mutated payloads at every key the learner, the actors and the recorder subscribe to. No
-role crashes, each rejection is counted by reason (the router's access control refuses whatever it sends on
-the control key), the run still learns (a greedy return of at least 150, where random plays 22; see the bar), nothing the
-real actor sent is lost, and every message under a protobuf schema in the archive decodes with
-mcap-protobuf-support alone.
+"""Issue 8's attack, as a test: a client that knows the schema and holds the run's replay credentials (an
+insider, who may put experience and metrics: without credentials it could not even connect, see
+tests/integration/test_auth.py) throws, during a CartPole DQN run, every well-formed malicious message of the
+issue's table, STOP and FINISHED included, and 10,000+ random and mutated payloads at every key the learner,
+the actors and the recorder subscribe to. The router's access control refuses whatever it sends on the
+learner's keys (weights, credit, generation, status) and on control; what a compromised learner could still
+send, forged weight versions and a forged FINISHED, goes out once more with the learner's own credentials,
+for the actors and the launcher to refuse. No role crashes, each rejection is counted by reason, the run
+still learns (a greedy return of at least 250, where random plays 22), nothing the real actor sent is lost,
+and every message under a protobuf schema in the archive decodes with mcap-protobuf-support alone.
 """
 
 import json
@@ -86,17 +88,18 @@ def _mutate(rng, data: bytes) -> bytes:
 
 def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
     deadline = time.monotonic() + 120
-    bus = join_run_as_role(bus_cfg, RUN, "intruder", 0, token=False, timeout=120)  # an insider
+    bus = join_run_as_role(bus_cfg, RUN, "intruder", 0, token=False, timeout=120)  # an insider: the replay user
+    learner = join_run_as_role(bus_cfg, RUN, "learner", 99, token=False, timeout=120)  # the learner's own user
     progress = {"steps": 0.0}
-    with bus:
+    with bus, learner:
         bus.subscribe(keys.metrics(RUN, "learner", 0), "Metrics",
                       lambda _k, m: progress.__setitem__("steps", m.values.get("learner/env_steps", 0.0)))
         while progress["steps"] < 1000 and time.monotonic() < deadline + 120:  # training is under way
             time.sleep(0.1)
         at_start = progress["steps"]
 
-        def put(key, data):  # reliable and blocking, as the run's own publishers: the count is exact
-            bus.session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
+        def put(key, data, session=bus.session):  # reliable and blocking, as the run's own publishers
+            session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
 
         # the issue's table, one by one
         r0 = keys.rollout(RUN, 0)
@@ -114,6 +117,9 @@ def _attack(bus_cfg: BusConfig, report: dict, done: threading.Event) -> None:
         ]
         for key, msg in table:
             put(key, wire.encode(msg))
+        # what the router lets only the learner's user say: a compromised learner's forgeries
+        for key, msg in table[5:7] + table[9:]:
+            put(key, wire.encode(msg), session=learner.session)
         for actor in range(1000, 21000):  # 20,000 made-up actor ids
             put(keys.rollout(RUN, actor), wire.encode(_rollout(actor=actor)))
         rng = np.random.default_rng(0)
@@ -149,23 +155,33 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     learner = summary["learner"]
     # It learned: nothing poisoned the learner or the actor's weights (random plays 22, a constant policy 9).
     # Untouched runs of this config end at 500 in most runs (the CartPole DQN test asks >= 400), 329 once.
-    # Fuzzed runs end lower and spread more: 287.5 once, then 187.4 and 213.5 in two of four runs on
-    # 2026-12-20 (the other two passed the bar of 250 this test had). A likely cause, not yet measured: the
-    # 1300 credits the insider forges or mutates are taken as the learner's until its next real one (the
-    # actor cannot tell them apart: both come with the run's role credentials), so some let the actor run
-    # ahead of its updates. Hence a bar of 150: a learner that learned, far above random and constant play.
-    assert summary["eval"][0]["mean_return"] >= 150, summary["eval"]
-    # every table row was refused for its reason, and the learner counted it
+    # While the replay user could still put credits, fuzzed runs ended at 187.4 and 213.5 in two of four
+    # runs (2026-12-20): a forged or mutated credit, taken as the learner's until its next real one, let
+    # the actor run ahead of the updates. The router now refuses them (common/access.py).
     dropped = {k.split("/", 2)[2]: v for k, v in learner.items() if k.startswith("bus/dropped/")}
+    print(f"fuzzed run: eval {summary['eval'][0]['mean_return']:.1f}, learner dropped {dropped}, "
+          f"rejected {summary['rejected']}, ignored FINISHED {summary['ignored_finished']}")
+    assert summary["eval"][0]["mean_return"] >= 250, summary["eval"]
+    # every table row was refused for its reason, and the learner counted it
     assert dropped.get("bad_action", 0) >= 2 and dropped.get("not_finite", 0) >= 2, dropped
     assert dropped.get("piece_too_long", 0) + dropped.get("bad_shape", 0) >= 1, dropped
     assert dropped.get("unknown_actor", 0) >= 20_000, dropped
-    assert summary["ignored_finished"] >= 1  # the forged FINISHED changed nothing
+    assert summary["ignored_finished"] == 1  # the learner user's forged FINISHED changed nothing; the
+    # replay user's never arrived
     assert learner["learner/finished"] == 1  # and the forged STOPs never reached anyone: the run ran to its budget
     assert not any(m.topic == keys.control(RUN) and m.type_name == "Control" and b"forged" in m.data
                    for m in read_messages(run_dir / "archive.mcap"))
     actor = summary["rejected"].get("actor/0", {})
-    assert actor.get("bad_version", 0) >= 2, summary["rejected"]  # the two forged versions, 2**62 and 10**9
+    assert actor.get("bad_version", 0) == 2, summary["rejected"]  # the learner user's forged 2**62 and 10**9
+    assert "undecodable" not in actor, actor  # the replay user's mutated weights, credits, generations: refused
+    archived = list(read_messages(run_dir / "archive.mcap"))
+    learner_keys = {keys.weights(RUN), keys.credit(RUN), keys.status(RUN), keys.generation(RUN)}
+    assert not any(m.topic in {keys.rejected_channel(k) for k in learner_keys} for m in archived)
+    final = max(wire.decode("Weights", m.data).version for m in archived if m.topic == keys.weights(RUN)
+                and wire.decode("Weights", m.data).version < 10**9)
+    assert final == learner["policy/version"]
+    forged = [m for m in archived if m.topic == keys.status(RUN) and b"forged" in m.data]
+    assert len(forged) == 1  # the learner user's: the replay user's FINISHED never reached the recorder
     # the real actor's pieces all arrived and were used: no forged number made them look repeated
     published = summary["roles"]["actor/0"]["actor/rollouts_published"]
     assert learner["ingest/rollouts/0"] == published and learner["ingest/seq_gaps"] == 0

@@ -1,6 +1,6 @@
 """A run's router admits only its users, one per role, and lets each say only its part: the learner alone
-publishes weights, credit, generation and status, actors alone rollouts and fitness, the monitor nothing,
-nobody but the launcher control; the user who started the run joins with no flags; anyone else cannot open
+publishes weights, credit, generation and status, actors (and replay) alone rollouts and fitness, the
+monitor nothing, nobody but the launcher control; the user who started the run joins with no flags; anyone else cannot open
 a session."""
 
 import os
@@ -23,7 +23,7 @@ MAY_PUT = {
     "actor": {"rollout/0", "fitness/0", "metrics/actor/0"},
     "recorder": {"metrics/recorder/0"},
     "monitor": set(),
-    "replay": set(SUFFIXES) - {"control"},
+    "replay": {"rollout/0", "fitness/0", "metrics/learner/0", "metrics/actor/0", "metrics/recorder/0"},
 }
 MAY_HOLD_TOKEN = {"learner": {"learner"}, "actor": {"actor"}, "recorder": {"recorder"}, "monitor": set(), "replay": set()}
 
@@ -122,3 +122,15 @@ def test_two_runs_on_one_host_keep_their_own_credentials(creds_dir):
     assert RunCredentials.load("tcp/127.0.0.1:7450", "actor") == a.user("actor")
     assert RunCredentials.find("tcp/127.0.0.1:7451") == b.monitor
     assert RunCredentials.find_replay("tcp/127.0.0.1:7451") == (b.user("replay"), "b")
+
+
+def test_may_put_says_what_the_router_does():
+    """`lanebus replay` asks common.access.may_put before it sends: it must agree with the table the router is
+    checked against above, and no rule of one run names another run's keys."""
+    from common.access import may_put
+
+    prefix = keys.run_prefix(RUN) + "/"
+    for identity, allowed in MAY_PUT.items():
+        assert {s for s in SUFFIXES if may_put(identity, prefix + s, RUN)} == allowed, identity
+    assert may_put("replay", keys.weights("other"), RUN) and may_put("replay", keys.credit("other"), RUN)
+    assert not may_put("monitor", keys.rollout("other", 0), RUN)

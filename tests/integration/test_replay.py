@@ -225,16 +225,27 @@ def test_a_live_runs_router_takes_the_replay_with_the_replay_user_and_refusals_a
     creds = RunCredentials.create(endpoint, "live")
     cfg = BusConfig(connect=endpoint, listen=endpoint)
     sent = _write(tmp_path / "a.mcap", run="live")
-    expected = [(t, d) for t, d, _, raw in sent if not raw and t != keys.control("live")]
+    # onto the live run's own keys: its experience and metrics, never its learner's voice or control
+    expected = [(t, d) for t, d, _, raw in sent
+                if not raw and t not in (keys.control("live"), keys.weights("live"))]
+    weights = [d for t, d, _, raw in sent if t == keys.weights("live")]
+    assert len(weights) == 8 and len(expected) == len(sent) - 1 - 1 - 8
     with Bus(cfg, "live", "launcher", 0, mode="router", listen=endpoint, credentials=creds):
         listener = _Listener(cfg, credentials=creds.user("recorder"))
         try:
             res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--fast", "--bus.connect", endpoint)
             assert res.returncode == 0, res.stderr
             assert listener.wait(len(expected)) == expected
+            assert "1 control (the router of the live run live lets only its launcher publish" in res.stdout
+            assert "8 weights (the router of the live run live lets only its learner publish on weights" in res.stdout
+            # under another run name no rule of the live run applies: the weights go too
+            listener.got.clear()
+            res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--fast", "--run", "again", "--topics", "weights",
+                          "--bus.connect", endpoint)
+            assert res.returncode == 0, res.stderr
+            assert listener.wait(8) == [(keys.weights("again"), d) for d in weights]
         finally:
             listener.bus.close()
-        assert "1 control (the router of the live run live lets only its launcher publish" in res.stdout
         creds.file("replay").unlink()  # only the monitor user is left: it may publish nothing
         res = _replay(tmp_path, str(tmp_path / "a.mcap"), "--bus.connect", endpoint)
         assert res.returncode == 1 and "monitor user" in res.stderr and "Traceback" not in res.stderr
