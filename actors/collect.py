@@ -21,7 +21,7 @@ from actors.evaluate import policy_by_name
 from actors.main import CreditGate
 from common import keys, wire
 from common.algorithms import unroll
-from common.config import RunConfig
+from common.config import RunConfig, auto_actor_count
 from common.envs import env_spec, make_env
 from common.options import from_dict
 from common.weights import load_checkpoint
@@ -52,7 +52,7 @@ class CollectActor(ActorRole):
 
     def __init__(self, cfg: RunConfig, actor_id: int):
         super().__init__(cfg, actor_id)
-        self.gate = CreditGate(actor_id)
+        self.gate = CreditGate(actor_id, auto_actor_count(cfg.actors))
         self.actor: Actor | None = None
         self.rollouts_published = self.episodes = 0
 

@@ -90,10 +90,17 @@ class CreditGate:
     before our last pieces arrived lets an actor run ahead. Until the first credit comes it holds the
     actor too: a learner that published weights and then stalled (stopped, swapping, descheduled)
     before its first credit would otherwise be flooded without limit.
+
+    The actors cannot see each other's steps in flight, so each takes only its share of what the
+    credit leaves: with steps in flight it waits once they reach ceil((limit - inserted) / n), n the
+    run's actor count (or the actors the credit names, if more). With pieces of at most U steps the
+    learner then takes in at most limit + n*U - 1 from one credit (an actor with nothing in flight
+    always may start a piece); with each actor free to fill the whole rest, two actors once
+    brought a 400-step collect to 416, two pieces each past it.
     """
 
-    def __init__(self, actor_id: int):
-        self.actor_id = actor_id
+    def __init__(self, actor_id: int, actors: int = 1):
+        self.actor_id, self.actors = actor_id, max(int(actors), 1)
         self._credit = None
         self._sent = 0
         self._cond = threading.Condition()
@@ -122,7 +129,13 @@ class CreditGate:
 
     def _blocked(self) -> bool:
         c = self._credit
-        return c is None or (c.insert_limit > 0 and c.inserted + self.in_flight() >= c.insert_limit)
+        if c is None:
+            return True
+        if c.insert_limit <= 0:
+            return False
+        flight, left = self.in_flight(), int(c.insert_limit) - int(c.inserted)
+        share = -(-left // max(self.actors, len(c.received)))  # ceil
+        return flight >= left or (flight > 0 and flight >= share)
 
     def wait(self, stop: threading.Event, poll: float = 0.05) -> None:
         start = time.monotonic()
@@ -139,7 +152,7 @@ class RolloutActor(ActorRole):
 
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
-        self.gate = CreditGate(actor_id)
+        self.gate = CreditGate(actor_id, auto_actor_count(cfg.actors))
         self.actor: Actor | None = None  # made in loop(), once the first weights are here
         self.rollouts_published = self.episodes = 0
         self.learner_alive = False
