@@ -29,6 +29,8 @@ rule; common/bus.py drops such samples at every subscriber.
 
 from __future__ import annotations
 
+import zenoh
+
 from common import keys
 
 __all__ = ["DEPLOY_IDENTITIES", "IDENTITIES", "PUTS", "SERVES", "TOKENS", "access_control", "may_put"]
@@ -71,26 +73,13 @@ _KINDS = {"put": (PUTS, ["put", "delete"]), "serve": (SERVES, ["declare_queryabl
 
 def may_put(identity: str, key: str, run: str) -> bool:
     """Whether a run's router (for ``run``) lets ``identity`` put on the concrete ``key``: what the rules
-    :func:`access_control` makes say, for a caller that wants to know before it sends (``lanebus replay``)."""
-    prefix = keys.run_prefix(run) + "/"
-    if not key.startswith(prefix):
-        return identity not in READ_ONLY  # no rule of this run names another run's keys
-    suffix = key.removeprefix(prefix)
+    :func:`access_control` makes say (a rule applies when its key expression includes the key, as Zenoh
+    matches them), for a caller that wants to know before it sends (``lanebus replay``)."""
+    target, prefix = zenoh.KeyExpr(key), keys.run_prefix(run)
     for pattern, owners in PUTS.items():
-        if _matches(suffix, pattern):
+        if zenoh.KeyExpr(f"{prefix}/{pattern}").includes(target):
             return identity in owners
-    return identity not in READ_ONLY
-
-
-def _matches(suffix: str, pattern: str) -> bool:
-    """Zenoh's inclusion for the patterns PUTS uses: ``*`` one chunk, ``**`` any number (at the end)."""
-    parts, want = suffix.split("/"), pattern.split("/")
-    for i, chunk in enumerate(want):
-        if chunk == "**":
-            return True
-        if i >= len(parts) or (chunk != "*" and chunk != parts[i]):
-            return False
-    return len(parts) == len(want)
+    return identity not in READ_ONLY  # what no rule names, another run's keys included
 
 
 def access_control(users: dict[str, str], run: str | None = None) -> dict:

@@ -113,8 +113,12 @@ class BestWeights:
         if self.cfg.select_every <= 0 or (not self.due(updates) and not force):
             return False
         self.scheduled(updates)
-        score = np.mean([greedy_return(self.env, net, SELECTION_SEED + k, self.masked) for k in range(self.cfg.select_episodes)])
+        score = np.mean([self.play(net, k) for k in range(self.cfg.select_episodes)])
         return self.offer(float(score), updates, net.state_dict())
+
+    def play(self, net: torch.nn.Module, k: int) -> float:
+        """The return of scoring episode ``k`` (seed SELECTION_SEED + k) with ``net``, greedily."""
+        return greedy_return(self.env, net, SELECTION_SEED + k, self.masked)
 
     def metrics(self) -> dict[str, float]:
         if self.cfg.select_every <= 0:
@@ -187,13 +191,12 @@ class ActorScores:
         if req is None:
             return False
         self.closed_open += 1
-        best = self.best
         player = copy.deepcopy(net)
         player.load_state_dict(req.state)
         for k in range(self.cfg.select_episodes):
             if k not in req.returns:
-                req.returns[k] = greedy_return(best.env, player, SELECTION_SEED + k, best.masked)
-        return best.offer(float(np.mean(list(req.returns.values()))), req.updates, req.state)
+                req.returns[k] = self.best.play(player, k)
+        return self.best.offer(float(np.mean(list(req.returns.values()))), req.updates, req.state)
 
     def metrics(self) -> dict[str, float]:
         return {"select/requested": float(self.requested), "select/abandoned": float(self.abandoned),

@@ -177,8 +177,8 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     archived = list(read_messages(run_dir / "archive.mcap"))
     learner_keys = {keys.weights(RUN), keys.credit(RUN), keys.status(RUN), keys.generation(RUN)}
     assert not any(m.topic in {keys.rejected_channel(k) for k in learner_keys} for m in archived)
-    final = max(wire.decode("Weights", m.data).version for m in archived if m.topic == keys.weights(RUN)
-                and wire.decode("Weights", m.data).version < 10**9)
+    versions = [wire.decode("Weights", m.data).version for m in archived if m.topic == keys.weights(RUN)]
+    final = max(v for v in versions if v < 10**9)  # the learner user's two forgeries aside
     assert final == learner["policy/version"]
     forged = [m for m in archived if m.topic == keys.status(RUN) and b"forged" in m.data]
     assert len(forged) == 1  # the learner user's: the replay user's FINISHED never reached the recorder
