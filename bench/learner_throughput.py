@@ -5,9 +5,10 @@ Q-network (MLP 256-256 on the 5x5 kinematics observation, 3 actions, Adam, Huber
 clipping at 10: the defaults), each update sampling its batch from a ``ReplayBuffer``, against SB3
 DQN's ``train(gradient_steps=K, batch_size=B)`` on the same architecture, the same observation shape,
 the same batch and optimizer settings, sampling from its own ``ReplayBuffer``. Both buffers hold the
-same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Two
-more lines measure what came before: lanebus with autograd's backward pass instead of the hand-written
-gradient (``learner/td_grad.py``), and with autograd and torch's per-tensor Adam loop as well.
+same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Three
+more lines measure what came before: ``torch.optim.Adam`` (fused) and per-tensor clipping instead of the
+flat buffers (``learner/flat_adam.py``), then autograd's backward pass instead of the hand-written
+gradient (``learner/td_grad.py``) as well, then torch's per-tensor Adam loop as well.
 
 **ingest** (real processes on a real Zenoh router opened here on a free loopback port, multicast
 scouting off): the learner role (``python -m deploy.cli learner``, DQN on the lane-switch env, every
@@ -50,7 +51,7 @@ def _random_transitions(n: int, obs_shape: tuple[int, ...], n_actions: int, seed
 
 
 def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool = True,
-                    manual_grad: bool = True) -> float:
+                    manual_grad: bool = True, flat: bool = True) -> float:
     import torch
 
     from common.config import DQNConfig
@@ -58,7 +59,7 @@ def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool
     from learner.replay import ReplayBuffer
 
     cfg = DQNConfig(batch_size=batch)
-    nets = QNetworks(obs.shape[1:], 3, cfg, manual_grad=manual_grad)
+    nets = QNetworks(obs.shape[1:], 3, cfg, manual_grad=manual_grad, flat=flat)
     if not fused:  # what QNetworks used before: torch's per-tensor Adam loop
         nets.opt = torch.optim.Adam(nets.q.parameters(), lr=cfg.lr)
     replay = ReplayBuffer(cfg.buffer_size, obs.shape[1:], cfg.n_step, cfg.gamma)
@@ -103,10 +104,11 @@ def part_updates(args) -> dict:
 
     set_single_thread()
     obs, actions, rewards = _random_transitions(10_000, (5, 5), 3, seed=0)
-    variants = {  # name: (fused Adam, hand-written gradient)
-        "lanebus": (True, True),
-        "lanebus, autograd (before the hand-written gradient)": (True, False),
-        "lanebus, autograd and per-tensor Adam (before both)": (False, False),
+    variants = {  # name: (fused Adam, hand-written gradient, flat buffers)
+        "lanebus": (True, True, True),
+        "lanebus, torch.optim.Adam and per-tensor clipping (before the flat buffers)": (True, True, False),
+        "lanebus, autograd (before the hand-written gradient)": (True, False, False),
+        "lanebus, autograd and per-tensor Adam (before all three)": (False, False, False),
     }
     rows = {name: [] for name in ("lanebus", "sb3", *list(variants)[1:])}
     for _ in tqdm(range(args.repeats), desc="updates", unit="repeat", dynamic_ncols=True):
@@ -114,8 +116,9 @@ def part_updates(args) -> dict:
             if name == "sb3":
                 rows[name].append(sb3_updates(obs, actions, rewards, args.updates, args.batch))
             else:
-                fused, manual = variants[name]
-                rows[name].append(lanebus_updates(obs, actions, rewards, args.updates, args.batch, fused, manual))
+                fused, manual, flat = variants[name]
+                rows[name].append(lanebus_updates(obs, actions, rewards, args.updates, args.batch, fused, manual,
+                                                  flat))
     ratios = {name: [a / b for a, b in zip(xs, rows["sb3"])] for name, xs in rows.items() if name != "sb3"}
     print(f"\nDQN updates/s, MLP 256-256 on a 5x5 observation, 3 actions, batch {args.batch}, "
           f"{args.updates} updates per measurement, torch {torch.__version__} with {torch.get_num_threads()} "

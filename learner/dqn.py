@@ -23,12 +23,13 @@ import torch.nn.functional as F
 
 from common.config import DQNConfig
 from common.networks import q_network
+from learner.flat_adam import FlatAdam, flatten_parameters
 from learner.prioritized import PrioritizedReplay
 from learner.replay import Batch, ReplayBuffer
 from learner.resume import numpy_rng_state, set_numpy_rng_state
 from learner.td_grad import TDGradient, layers_of
 
-__all__ = ["td_target", "td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
+__all__ = ["td_target", "td_loss", "chosen_td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
 
 def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor,
@@ -46,7 +47,12 @@ def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: 
             weights: torch.Tensor | None = None) -> torch.Tensor:
     """Mean TD loss between Q(x, a; theta) and the (detached) target; ``weights``: each sample's term times
     its importance weight (prioritized replay)."""
-    chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+    return chosen_td_loss(q.gather(1, actions.long().unsqueeze(1)).squeeze(1), target, kind, weights)
+
+
+def chosen_td_loss(chosen: torch.Tensor, target: torch.Tensor, kind: str = "huber",
+                   weights: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`td_loss` from Q(x, a; theta) at the batch's actions."""
     if kind == "huber":
         per = F.smooth_l1_loss(chosen, target.detach(), reduction="none")
     elif kind == "mse":
@@ -85,19 +91,26 @@ class QNetworks:
     """The online and target Q-networks and their optimizer; one SGD step per :meth:`update`."""
 
     def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: DQNConfig, seed: int = 0,
-                 total_updates: int = 0, manual_grad: bool = True):
+                 total_updates: int = 0, manual_grad: bool = True, flat: bool = True):
         torch.manual_seed(seed)
         self.cfg = cfg
         self.total_updates = total_updates
         self.q = q_network(obs_shape, n_actions, cfg.hidden, cfg.dueling)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        # fused: one kernel for every parameter's Adam step, the same arithmetic as the per-tensor loop (which
-        # took a fifth of an update on this network; bench/learner_throughput.py)
-        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, fused=True)
         self.params = list(self.q.parameters())
+        if flat:
+            # every parameter a view of one buffer (learner/flat_adam.py): clipping, Adam and the target refresh
+            # are one kernel each, where torch.optim.Adam.step spent 3/4 of its time around its fused kernel
+            self.opt = FlatAdam(self.params, lr=cfg.lr)
+            self.target_flat = flatten_parameters(list(self.q_target.parameters()))
+        else:
+            # fused: one kernel for every parameter's Adam step, the same arithmetic as the per-tensor loop
+            self.opt = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
+            self.target_flat = None
         # the hand-written backward pass (learner/td_grad.py) where the network has a shape it knows
         # (both that q_network builds); autograd otherwise, and always for the CQL penalty
-        self.td_grad = TDGradient(self.q, self.q_target, cfg.loss) if manual_grad and layers_of(self.q) else None
+        self.td_grad = (TDGradient(self.q, self.q_target, cfg.loss, self.opt.grads if flat else None)
+                        if manual_grad and layers_of(self.q) else None)
         self.updates = 0
 
     def update(self, batch: Batch, cql_alpha: float = 0.0) -> dict[str, float]:
@@ -113,42 +126,49 @@ class QNetworks:
         if self.td_grad is not None and cql_alpha == 0:
             next_q_target, next_q_online = self.td_grad.next_q(next_obs, self.cfg.double)
             target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
-            q = self.td_grad(obs, actions, target, weights)
-            loss = td_loss(q, actions, target, self.cfg.loss, weights)
-            q_mean = q.mean()
+            q, chosen = self.td_grad(obs, actions, target, weights)
+            loss = chosen_td_loss(chosen, target, self.cfg.loss, weights)
         else:
             with torch.no_grad():
                 next_q_target = self.q_target(next_obs)
                 next_q_online = self.q(next_obs) if self.cfg.double else None
                 target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
             q = self.q(obs)
-            loss = td_loss(q, actions, target, self.cfg.loss, weights)
+            chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+            loss = chosen_td_loss(chosen, target, self.cfg.loss, weights)
             if cql_alpha > 0:
                 penalty = cql_penalty(q, actions)
                 loss = loss + cql_alpha * penalty
                 stats["losses/cql_penalty"] = float(penalty.item())
-            self.opt.zero_grad(set_to_none=True)
+            self.opt.zero_grad()
             loss.backward()
-            q_mean = q.detach().mean()
+        q_mean = q.detach().mean()
         if weights is not None:  # prioritized replay: |Q(x, a) - target| before this step, the batch's new priorities
-            self.td_abs = (q.detach().gather(1, actions.long().unsqueeze(1)).squeeze(1) - target).abs_().numpy()
+            self.td_abs = (chosen.detach() - target).abs_().numpy()
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:
                 group["lr"] = self.cfg.lr * (1.0 - frac * (1.0 - self.cfg.lr_end_fraction))
-        grad_norm = (clip_grad_norm(self.params, self.cfg.max_grad_norm)
-                     if self.cfg.max_grad_norm > 0 else float("nan"))
+        if self.cfg.max_grad_norm <= 0:
+            grad_norm = float("nan")
+        elif self.target_flat is not None:
+            grad_norm = self.opt.clip_grad_norm(self.cfg.max_grad_norm)
+        else:
+            grad_norm = float(clip_grad_norm(self.params, self.cfg.max_grad_norm))
         self.opt.step()
         self.updates += 1
         if self.updates % self.cfg.target_update_interval == 0:
             self.refresh_target()
         return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q_mean.item()),
-                "losses/grad_norm": float(grad_norm), **stats}
+                "losses/grad_norm": grad_norm, **stats}
 
     @torch.no_grad()
     def refresh_target(self) -> None:
         """theta_old <- tau * theta + (1 - tau) * theta_old (tau = 1: a hard copy)."""
         tau = self.cfg.tau
+        if self.target_flat is not None:
+            self.target_flat.mul_(1.0 - tau).add_(self.opt.flat, alpha=tau)
+            return
         for p_old, p in zip(self.q_target.parameters(), self.q.parameters()):
             p_old.mul_(1.0 - tau).add_(p, alpha=tau)
 

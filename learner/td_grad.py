@@ -73,7 +73,7 @@ class Layers:
             dh = torch.addmm(gv @ self.value.weight, ga, self.advantage.weight)
         for i in range(len(self.trunk) - 1, -1, -1):
             layer = self.trunk[i]
-            dz = dh.mul_(acts[i + 1] > 0)
+            dz = torch.ops.aten.threshold_backward(dh, acts[i + 1], 0.0)  # dh * [h > 0], ReLU's own backward
             torch.mm(dz.t(), acts[i], out=layer.weight.grad)
             torch.sum(dz, 0, out=layer.bias.grad)
             if i > 0:
@@ -108,10 +108,11 @@ class TDGradient:
     ``learner.dqn.td_target`` and ``td_loss``, on :meth:`next_q` and the Q-values it returns).
 
     ``q`` and ``q_target`` are the online and target networks; they must have the shape
-    :func:`layers_of` supports. The ``.grad`` tensors are allocated once and reused.
+    :func:`layers_of` supports. The gradient goes into ``grads`` (one tensor per parameter of ``q``, in
+    its order: :class:`learner.flat_adam.FlatAdam`'s views of its flat buffer), allocated here if not given.
     """
 
-    def __init__(self, q: nn.Module, q_target: nn.Module, loss: str):
+    def __init__(self, q: nn.Module, q_target: nn.Module, loss: str, grads: list[torch.Tensor] | None = None):
         if loss not in ("huber", "mse"):
             raise ValueError(f"loss={loss!r} is not valid; choose one of ['huber', 'mse']")
         self.online, self.target = layers_of(q), layers_of(q_target)
@@ -119,7 +120,7 @@ class TDGradient:
             raise ValueError("TDGradient supports the MLP and dueling networks of common.networks.q_network")
         self.loss = loss
         self.params = list(q.parameters())
-        self.grads = [torch.zeros_like(p) for p in self.params]
+        self.grads = [torch.zeros_like(p) for p in self.params] if grads is None else list(grads)
 
     @torch.no_grad()
     def next_q(self, next_obs: torch.Tensor, double: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -128,19 +129,20 @@ class TDGradient:
 
     @torch.no_grad()
     def __call__(self, obs: torch.Tensor, actions: torch.Tensor, target: torch.Tensor,
-                 weights: torch.Tensor | None = None) -> torch.Tensor:
-        """Q(x, .; theta) of the batch; the TD loss's gradient toward ``target`` (each sample's term times its
-        importance weight, prioritized replay) is left in the parameters' ``.grad``."""
+                 weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Q(x, .; theta) of the batch and Q(x, a; theta) at its actions (``learner.dqn.chosen_td_loss``'s
+        input); the TD loss's gradient toward ``target`` (each sample's term times its importance weight,
+        prioritized replay) is left in the parameters' ``.grad``."""
         acts: list[torch.Tensor] = []
         q = self.online.forward(obs, keep=acts)
-        rows = torch.arange(len(actions))
-        diff = q[rows, actions] - target
+        index = actions.long().view(-1, 1)
+        chosen = q.gather(1, index).squeeze_(1)
+        diff = chosen - target
         n = len(actions)
-        g = torch.zeros_like(q)
         grad = diff.clamp_(-1.0, 1.0).div_(n) if self.loss == "huber" else diff.mul_(2.0 / n)
-        g[rows, actions] = grad if weights is None else grad.mul_(weights)
+        g = torch.zeros_like(q).scatter_(1, index, (grad if weights is None else grad.mul_(weights)).unsqueeze_(1))
         for p, buf in zip(self.params, self.grads):
             if p.grad is not buf:
                 p.grad = buf
         self.online.backward(g, acts)
-        return q
+        return q, chosen

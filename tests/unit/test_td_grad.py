@@ -51,7 +51,8 @@ def test_gradient_and_loss_equal_autograds(dueling, loss, double, hidden):
     next_target, next_online = grad.next_q(next_obs, double)
     got_target = td_target(rewards, next_target, terminated, discounts, next_online)
     torch.testing.assert_close(got_target, target)  # the hand-written forward passes give autograd's target
-    got_q_values = grad(obs, actions, got_target)
+    got_q_values, got_chosen = grad(obs, actions, got_target)
+    torch.testing.assert_close(got_chosen, got_q_values.gather(1, actions.unsqueeze(1)).squeeze(1))
     got_loss, got_q = td_loss(got_q_values, actions, got_target, loss), got_q_values.mean()
     assert float(got_loss) == pytest.approx(float(ref_loss.detach()), rel=1e-6)
     assert float(got_q) == pytest.approx(float(q_values.detach().mean()), rel=1e-5, abs=1e-7)
