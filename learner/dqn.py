@@ -151,7 +151,7 @@ class QNetworks:
                 group["lr"] = self.cfg.lr * (1.0 - frac * (1.0 - self.cfg.lr_end_fraction))
         if self.cfg.max_grad_norm <= 0:
             grad_norm = float("nan")
-        elif self.target_flat is not None:
+        elif isinstance(self.opt, FlatAdam):
             grad_norm = self.opt.clip_grad_norm(self.cfg.max_grad_norm)
         else:
             grad_norm = float(clip_grad_norm(self.params, self.cfg.max_grad_norm))

@@ -105,7 +105,7 @@ def layers_of(net: nn.Module) -> Layers | None:
 
 class TDGradient:
     """Writes the TD loss's gradient into the online network's ``.grad`` (the target and the loss's value are
-    ``learner.dqn.td_target`` and ``td_loss``, on :meth:`next_q` and the Q-values it returns).
+    ``learner.dqn.td_target`` on :meth:`next_q`, and ``chosen_td_loss`` on the chosen Q-values a call returns).
 
     ``q`` and ``q_target`` are the online and target networks; they must have the shape
     :func:`layers_of` supports. The gradient goes into ``grads`` (one tensor per parameter of ``q``, in
