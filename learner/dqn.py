@@ -115,34 +115,79 @@ class QNetworks:
 
     def update(self, batch: Batch, cql_alpha: float = 0.0) -> dict[str, float]:
         """One SGD step on the TD loss (plus ``cql_alpha`` times :func:`cql_penalty`, offline)."""
-        obs = torch.from_numpy(batch.obs)
-        next_obs = torch.from_numpy(batch.next_obs)
-        rewards = torch.from_numpy(batch.rewards)
-        terminated = torch.from_numpy(batch.terminated)
-        actions = torch.from_numpy(batch.actions)
-        discounts = torch.from_numpy(batch.discounts)
+        return self.update_many([batch], cql_alpha)
+
+    def update_many(self, batches: list[Batch], cql_alpha: float = 0.0) -> dict[str, float]:
+        """One SGD step per batch, in order, each the step :meth:`update` takes on it; the last step's stats.
+
+        With the hand-written gradient, the target network is the same for every step of a run that no
+        refresh falls in, so its forward pass over all their next observations is one matrix product (k
+        batches of 32 rows as one of 32k: on this CPU a row of a larger product costs about half), and
+        the loss and the mean Q-value, which only the last step reports, are computed for it alone.
+        """
+        if self.td_grad is None or cql_alpha != 0:
+            stats: dict[str, float] = {}
+            for batch in batches:
+                stats = self._autograd_update(batch, cql_alpha)
+            return stats
+        stats, done = {}, 0
+        while done < len(batches):
+            run = batches[done:done + self.cfg.target_update_interval - self.updates % self.cfg.target_update_interval]
+            for k, (batch, target) in enumerate(zip(run, self._targets(run))):
+                stats = self._manual_update(batch, target, report=done + k == len(batches) - 1)
+            done += len(run)
+        return stats
+
+    def _targets(self, run: list[Batch]) -> list[torch.Tensor]:
+        """Each batch's TD target from one forward pass of the target network over the run's next observations;
+        with Double DQN each batch's Q(x', .; theta_old), as the online network picks a' at the batch's own step."""
+        def joined(name: str) -> torch.Tensor:
+            return torch.from_numpy(getattr(run[0], name) if len(run) == 1 else
+                                    np.concatenate([getattr(b, name) for b in run]))
+        next_q_target = self.td_grad.target.forward(joined("next_obs"))
+        if not self.cfg.double:
+            next_q_target = td_target(joined("rewards"), next_q_target, joined("terminated"), joined("discounts"))
+        return list(next_q_target.split([len(b.actions) for b in run]))
+
+    def _manual_update(self, batch: Batch, target: torch.Tensor, report: bool) -> dict[str, float]:
+        """The hand-written gradient's step toward ``target`` (with Double DQN, Q(x', .; theta_old) to finish)."""
         weights = None if batch.weights is None else torch.from_numpy(batch.weights)
+        if self.cfg.double:
+            target = td_target(torch.from_numpy(batch.rewards), target, torch.from_numpy(batch.terminated),
+                               torch.from_numpy(batch.discounts),
+                               self.td_grad.online.forward(torch.from_numpy(batch.next_obs)))
+        q, chosen = self.td_grad(torch.from_numpy(batch.obs), torch.from_numpy(batch.actions), target, weights)
+        stats = ({"losses/td_loss": float(chosen_td_loss(chosen, target, self.cfg.loss, weights)),
+                  "losses/q_values": float(q.mean())} if report else {})
+        return self._step(chosen, target, weights, stats)
+
+    def _autograd_update(self, batch: Batch, cql_alpha: float) -> dict[str, float]:
+        obs = torch.from_numpy(batch.obs)
+        actions = torch.from_numpy(batch.actions)
+        weights = None if batch.weights is None else torch.from_numpy(batch.weights)
+        with torch.no_grad():
+            next_obs = torch.from_numpy(batch.next_obs)
+            next_q_target = self.q_target(next_obs)
+            next_q_online = self.q(next_obs) if self.cfg.double else None
+            target = td_target(torch.from_numpy(batch.rewards), next_q_target, torch.from_numpy(batch.terminated),
+                               torch.from_numpy(batch.discounts), next_q_online)
+        q = self.q(obs)
+        chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
+        loss = chosen_td_loss(chosen, target, self.cfg.loss, weights)
         stats = {}
-        if self.td_grad is not None and cql_alpha == 0:
-            next_q_target, next_q_online = self.td_grad.next_q(next_obs, self.cfg.double)
-            target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
-            q, chosen = self.td_grad(obs, actions, target, weights)
-            loss = chosen_td_loss(chosen, target, self.cfg.loss, weights)
-        else:
-            with torch.no_grad():
-                next_q_target = self.q_target(next_obs)
-                next_q_online = self.q(next_obs) if self.cfg.double else None
-                target = td_target(rewards, next_q_target, terminated, discounts, next_q_online)
-            q = self.q(obs)
-            chosen = q.gather(1, actions.long().unsqueeze(1)).squeeze(1)
-            loss = chosen_td_loss(chosen, target, self.cfg.loss, weights)
-            if cql_alpha > 0:
-                penalty = cql_penalty(q, actions)
-                loss = loss + cql_alpha * penalty
-                stats["losses/cql_penalty"] = float(penalty.item())
-            self.opt.zero_grad()
-            loss.backward()
-        q_mean = q.detach().mean()
+        if cql_alpha > 0:
+            penalty = cql_penalty(q, actions)
+            loss = loss + cql_alpha * penalty
+            stats["losses/cql_penalty"] = float(penalty.item())
+        self.opt.zero_grad()
+        loss.backward()
+        stats = {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()), **stats}
+        return self._step(chosen, target, weights, stats)
+
+    def _step(self, chosen: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None,
+              stats: dict[str, float]) -> dict[str, float]:
+        """The optimizer's step on the gradient in ``.grad``: the learning-rate schedule, clipping, Adam, the
+        target refresh when it is due; ``stats`` gains the gradient's norm."""
         if weights is not None:  # prioritized replay: |Q(x, a) - target| before this step, the batch's new priorities
             self.td_abs = (chosen.detach() - target).abs_().numpy()
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
@@ -159,8 +204,9 @@ class QNetworks:
         self.updates += 1
         if self.updates % self.cfg.target_update_interval == 0:
             self.refresh_target()
-        return {"losses/td_loss": float(loss.item()), "losses/q_values": float(q_mean.item()),
-                "losses/grad_norm": grad_norm, **stats}
+        if stats:
+            stats["losses/grad_norm"] = grad_norm
+        return stats
 
     @torch.no_grad()
     def refresh_target(self) -> None:
@@ -241,19 +287,25 @@ class DQNTrainer:
         set_numpy_rng_state(self.rng, t["rng"])
 
     def train(self, max_updates: int = 64) -> int:
-        """Do up to ``max_updates`` of the updates that are due; returns how many were done."""
-        due = updates_due(self.inserted, self.cfg) - self.nets.updates
-        done = 0
-        while done < min(due, max_updates):
-            beta = {"beta": self.priority_beta()} if self.cfg.prioritized else {}
-            batch = self.replay.sample(self.cfg.batch_size, self.rng, **beta)
-            self.last = self.nets.update(batch)
-            if batch.indices is not None:
+        """Do up to ``max_updates`` of the updates that are due; returns how many were done.
+
+        Uniform replay draws every batch first (the same draws, in the same order, as one at a time: no
+        step changes the buffer or the generator) and hands them to :meth:`QNetworks.update_many`;
+        prioritized replay's next batch depends on the priorities the step before set, so it goes one by one.
+        """
+        n = max(0, min(updates_due(self.inserted, self.cfg) - self.nets.updates, max_updates))
+        if n == 0:
+            return 0
+        before = self.nets.updates
+        if self.cfg.prioritized:
+            for _ in range(n):
+                batch = self.replay.sample(self.cfg.batch_size, self.rng, beta=self.priority_beta())
+                self.last = self.nets.update(batch)
                 self.replay.update_priorities(batch.indices, self.nets.td_abs)
-            done += 1
-            if self.nets.updates % self.cfg.weights_every == 0:
-                self.version += 1
-        return done
+        else:
+            self.last = self.nets.update_many([self.replay.sample(self.cfg.batch_size, self.rng) for _ in range(n)])
+        self.version += self.nets.updates // self.cfg.weights_every - before // self.cfg.weights_every
+        return n
 
     def priority_beta(self) -> float:
         """Prioritized replay's importance exponent: dqn.priority_beta at the start, 1 at the budget's end."""

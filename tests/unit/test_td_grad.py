@@ -99,3 +99,50 @@ def test_clip_grad_norm_is_torchs():
     assert float(ours) == pytest.approx(float(theirs), rel=1e-6) and float(ours) > 0.5
     for pa, pb in zip(a.parameters(), b.parameters()):
         torch.testing.assert_close(pa.grad, pb.grad)
+
+
+@pytest.mark.parametrize("dueling,double", [(False, False), (True, False), (False, True)])
+def test_update_many_takes_the_steps_update_takes_one_by_one(dueling, double):
+    """Steps handed over together (one target forward per run between refreshes, stats only for the last)
+    end where the same steps one at a time end, across target refreshes, and report the last step's stats."""
+    cfg = DQNConfig(hidden=(64, 64), dueling=dueling, double=double, target_update_interval=3, max_grad_norm=1.0)
+    together, alone = QNetworks((5, 5), 3, cfg, seed=4), QNetworks((5, 5), 3, cfg, seed=4)
+    rng = np.random.default_rng(5)
+    for size in (1, 2, 7, 4):  # runs that start at every offset from a refresh and cross up to two
+        batches = [_batch(rng) for _ in range(size)]
+        got = together.update_many(batches)
+        for b in batches:
+            ref = alone.update(b)
+        assert together.updates == alone.updates
+        assert set(got) == {"losses/td_loss", "losses/q_values", "losses/grad_norm"}
+        for key, value in ref.items():
+            assert got[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+    for a, b in zip(list(together.q.parameters()) + list(together.q_target.parameters()),
+                    list(alone.q.parameters()) + list(alone.q_target.parameters())):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_trainer_draws_the_batches_and_bumps_the_versions_of_one_by_one():
+    """DQNTrainer.train hands uniform replay's batches over together: the same draws, weights and versions
+    as drawing and stepping one at a time."""
+    from learner.dqn import DQNTrainer
+
+    cfg = DQNConfig(hidden=(32,), learning_starts=10, target_update_interval=7, weights_every=5)
+    trainer = DQNTrainer((5, 5), 3, cfg, seed=3)
+    ref = QNetworks((5, 5), 3, cfg, seed=3)
+    ref_rng, version = np.random.default_rng(3), 0
+    rng = np.random.default_rng(9)
+    for piece in range(12):
+        obs = rng.standard_normal((9, 5, 5)).astype(np.float32)
+        arrays = {"observations": obs, "actions": rng.integers(3, size=8), "rewards": rng.standard_normal(8).astype(np.float32)}
+        trainer.replay.add_rollout(arrays["observations"], arrays["actions"], arrays["rewards"], piece % 4 == 3)
+        trainer.inserted += 8
+        before = trainer.updates
+        done = trainer.train(max_updates=6)
+        for _ in range(done):
+            ref.update(trainer.replay.sample(cfg.batch_size, ref_rng))
+            version += ref.updates % cfg.weights_every == 0
+        assert trainer.updates == ref.updates == before + done and trainer.version == version
+    assert trainer.updates > 40 and version >= 8
+    for a, b in zip(trainer.nets.q.parameters(), ref.q.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
