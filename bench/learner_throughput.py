@@ -1,14 +1,16 @@
 """The learner's speed: DQN updates/s beside stable-baselines3's, and how fast it takes in rollouts.
 
-**updates** (in this process, one torch thread): lanebus's ``QNetworks.update`` on the lane-switch
-Q-network (MLP 256-256 on the 5x5 kinematics observation, 3 actions, Adam, Huber loss, gradient
-clipping at 10: the defaults), each update sampling its batch from a ``ReplayBuffer``, against SB3
+**updates** (in this process, one torch thread, one BLAS thread): lanebus's ``QNetworks.update_many`` on
+the lane-switch Q-network (MLP 256-256 on the 5x5 kinematics observation, 3 actions, Adam, Huber loss,
+gradient clipping at 10: the defaults), in calls of ``--per-call`` updates, each sampling its batch from a
+``ReplayBuffer`` (the learner's loop hands over the updates a piece of 8 transitions makes due), against SB3
 DQN's ``train(gradient_steps=K, batch_size=B)`` on the same architecture, the same observation shape,
 the same batch and optimizer settings, sampling from its own ``ReplayBuffer``. Both buffers hold the
-same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Three
-more lines measure what came before: ``torch.optim.Adam`` (fused) and per-tensor clipping instead of the
-flat buffers (``learner/flat_adam.py``), then autograd's backward pass instead of the hand-written
-gradient (``learner/td_grad.py``) as well, then torch's per-tensor Adam loop as well.
+same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Four
+more lines take lanebus's parts away one at a time: one update a call (each with its own target forward
+and loss), then ``torch.optim.Adam`` (fused) and per-tensor clipping instead of the flat buffers
+(``learner/flat_adam.py``) as well, then autograd's backward pass instead of the hand-written gradient
+(``learner/td_grad.py``) as well, then torch's per-tensor Adam loop as well.
 
 **ingest** (real processes on a real Zenoh router opened here on a free loopback port, multicast
 scouting off): the learner role (``python -m deploy.cli learner``, DQN on the lane-switch env, every
@@ -51,7 +53,7 @@ def _random_transitions(n: int, obs_shape: tuple[int, ...], n_actions: int, seed
 
 
 def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool = True,
-                    manual_grad: bool = True, flat: bool = True) -> float:
+                    manual_grad: bool = True, flat: bool = True, per_call: int = 8) -> float:
     import torch
 
     from common.config import DQNConfig
@@ -66,12 +68,13 @@ def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool
     for i in range(0, len(actions), 8):  # pieces of 8, as the actors send them
         replay.add_rollout(obs[i:i + 9], actions[i:i + 8].astype(np.int64), rewards[i:i + 8], False)
     rng = np.random.default_rng(0)
-    for _ in range(20):  # warm-up
-        nets.update(replay.sample(batch, rng))
+    calls = max(1, updates // per_call)
+    for _ in range(max(1, 20 // per_call)):  # warm-up
+        nets.update_many([replay.sample(batch, rng) for _ in range(per_call)])
     start = time.perf_counter()
-    for _ in range(updates):
-        nets.update(replay.sample(batch, rng))
-    return updates / (time.perf_counter() - start)
+    for _ in range(calls):
+        nets.update_many([replay.sample(batch, rng) for _ in range(per_call)])
+    return calls * per_call / (time.perf_counter() - start)
 
 
 def sb3_updates(obs, actions, rewards, updates: int, batch: int) -> float:
@@ -104,11 +107,12 @@ def part_updates(args) -> dict:
 
     set_single_thread()
     obs, actions, rewards = _random_transitions(10_000, (5, 5), 3, seed=0)
-    variants = {  # name: (fused Adam, hand-written gradient, flat buffers)
-        "lanebus": (True, True, True),
-        "lanebus, torch.optim.Adam and per-tensor clipping (before the flat buffers)": (True, True, False),
-        "lanebus, autograd (before the hand-written gradient)": (True, False, False),
-        "lanebus, autograd and per-tensor Adam (before all three)": (False, False, False),
+    variants = {  # name: (fused Adam, hand-written gradient, flat buffers, updates per call)
+        "lanebus": (True, True, True, args.per_call),
+        "lanebus, one update a call": (True, True, True, 1),
+        "lanebus, one a call, torch.optim.Adam and per-tensor clipping": (True, True, False, 1),
+        "lanebus, one a call, torch.optim.Adam, autograd": (True, False, False, 1),
+        "lanebus, one a call, per-tensor Adam loop, autograd": (False, False, False, 1),
     }
     rows = {name: [] for name in ("lanebus", "sb3", *list(variants)[1:])}
     for _ in tqdm(range(args.repeats), desc="updates", unit="repeat", dynamic_ncols=True):
@@ -116,11 +120,12 @@ def part_updates(args) -> dict:
             if name == "sb3":
                 rows[name].append(sb3_updates(obs, actions, rewards, args.updates, args.batch))
             else:
-                fused, manual, flat = variants[name]
+                fused, manual, flat, per_call = variants[name]
                 rows[name].append(lanebus_updates(obs, actions, rewards, args.updates, args.batch, fused, manual,
-                                                  flat))
+                                                  flat, per_call))
     ratios = {name: [a / b for a, b in zip(xs, rows["sb3"])] for name, xs in rows.items() if name != "sb3"}
-    print(f"\nDQN updates/s, MLP 256-256 on a 5x5 observation, 3 actions, batch {args.batch}, "
+    print(f"\nDQN updates/s, MLP 256-256 on a 5x5 observation, 3 actions, batch {args.batch}, lanebus in calls of "
+          f"{args.per_call}, "
           f"{args.updates} updates per measurement, torch {torch.__version__} with {torch.get_num_threads()} "
           f"thread; median (min–max) of {args.repeats} alternated repeats\n")
     print("| learner | updates/s | ÷ sb3 |\n|---|---|---|")
@@ -250,6 +255,9 @@ def main() -> int:
                         help="which measurement (default: both)")
     parser.add_argument("--updates", type=int, default=2000, help="updates per measurement (default: 2000)")
     parser.add_argument("--batch", type=int, default=32, help="mini-batch size, both learners (default: 32)")
+    parser.add_argument("--per-call", type=int, default=8,
+                        help="updates: lanebus's updates per update_many call, as its loop makes them due (one "
+                             "actor piece of dqn.unroll = 8 transitions at one update per env step; default: 8)")
     parser.add_argument("--repeats", type=int, default=5, help="alternated repeats of the updates (default: 5)")
     parser.add_argument("--actors", type=int, default=2, help="synthetic actor processes (default: 2)")
     parser.add_argument("--unroll", type=int, default=40,
@@ -261,9 +269,9 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=Path("/tmp/lanebus-bench/learner_throughput.json"),
                         help="where the figures go as JSON")
     args = parser.parse_args()
-    for name in ("updates", "batch", "repeats", "actors", "unroll"):
+    for name in ("updates", "batch", "per_call", "repeats", "actors", "unroll"):
         if getattr(args, name) < 1:
-            parser.error(f"--{name} {getattr(args, name)} is out of range: it must be >= 1")
+            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)} is out of range: it must be >= 1")
     if args.unroll > 40:
         parser.error(f"--unroll {args.unroll} is out of range: at most 40 (a lane-switch episode)")
     if args.seconds < 2 or args.updates_per_step <= 0:

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 from torch import nn
 
 __all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "set_single_thread", "masked_logits",
@@ -21,7 +22,9 @@ MASKED_LOGIT = -1e9
 
 
 def set_single_thread() -> None:
-    """Processes are the unit of parallelism: one torch thread each."""
+    """Processes are the unit of parallelism: one torch thread each, and one thread for numpy's BLAS
+    (OpenBLAS would otherwise split a product of the learner's hand-written gradient over every core)."""
+    threadpool_limits(1)
     torch.set_num_threads(1)
     try:
         torch.set_num_interop_threads(1)

@@ -144,7 +144,7 @@ class QNetworks:
         def joined(name: str) -> torch.Tensor:
             return torch.from_numpy(getattr(run[0], name) if len(run) == 1 else
                                     np.concatenate([getattr(b, name) for b in run]))
-        next_q_target = self.td_grad.target.forward(joined("next_obs"))
+        next_q_target = torch.from_numpy(self.td_grad.target.forward(joined("next_obs").numpy()))
         if not self.cfg.double:
             next_q_target = td_target(joined("rewards"), next_q_target, joined("terminated"), joined("discounts"))
         return list(next_q_target.split([len(b.actions) for b in run]))
@@ -155,8 +155,8 @@ class QNetworks:
         if self.cfg.double:
             target = td_target(torch.from_numpy(batch.rewards), target, torch.from_numpy(batch.terminated),
                                torch.from_numpy(batch.discounts),
-                               self.td_grad.online.forward(torch.from_numpy(batch.next_obs)))
-        q, chosen = self.td_grad(torch.from_numpy(batch.obs), torch.from_numpy(batch.actions), target, weights)
+                               torch.from_numpy(self.td_grad.online.forward(batch.next_obs)))
+        q, chosen = self.td_grad(batch.obs, batch.actions, target, weights)
         stats = ({"losses/td_loss": float(chosen_td_loss(chosen, target, self.cfg.loss, weights)),
                   "losses/q_values": float(q.mean())} if report else {})
         return self._step(chosen, target, weights, stats)

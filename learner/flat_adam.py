@@ -6,8 +6,8 @@ state, step counters), and the gradient clipping a pass per tensor (``bench/lear
 :func:`flatten_parameters` makes every parameter a view of one contiguous tensor, so the norm, the
 clipping, the Adam step and the target network's refresh are each one kernel over that tensor.
 
-:class:`FlatAdam` runs torch's own fused Adam kernel (``torch.optim.adam.adam``, ``fused=True``), the
-arithmetic ``torch.optim.Adam(fused=True)`` runs, and its ``state_dict`` is ``torch.optim.Adam``'s: one
+:class:`FlatAdam` runs torch's own fused Adam kernel (``torch._fused_adam_``), the arithmetic
+``torch.optim.Adam(fused=True)`` runs, and its ``state_dict`` is ``torch.optim.Adam``'s: one
 entry per parameter, so resume states of either load into the other (``tests/unit/test_flat_adam.py``).
 
     >>> net = torch.nn.Linear(3, 2)
@@ -19,7 +19,6 @@ entry per parameter, so resume states of either load into the other (``tests/uni
 from __future__ import annotations
 
 import torch
-from torch.optim.adam import adam
 
 __all__ = ["flatten_parameters", "FlatAdam"]
 
@@ -84,12 +83,16 @@ class FlatAdam:
 
     @torch.no_grad()
     def step(self) -> None:
+        """One Adam step: torch's fused kernel, called as ``torch.optim.adam.adam(..., fused=True)`` calls it
+        (the step counter first, then ``torch._fused_adam_``) without that function's per-call grouping of
+        tensors by device and dtype, which took a third of the step's time here on a single flat buffer."""
         self._gather_grads()
         group = self.param_groups[0]
         beta1, beta2 = group["betas"]
-        adam([self.flat], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self.step_count], fused=True,
-             amsgrad=False, beta1=beta1, beta2=beta2, lr=group["lr"], weight_decay=0.0, eps=group["eps"],
-             maximize=False)
+        self.step_count.add_(1)
+        torch._fused_adam_([self.flat], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self.step_count],
+                           amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
+                           eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
 
     def state_dict(self) -> dict:
         """In ``torch.optim.Adam``'s form: per parameter index its step and moments (views; callers copy)."""

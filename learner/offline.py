@@ -29,6 +29,7 @@ from common.archive import ArchiveError, ArchiveWriter, channel_counts
 from common.archive_index import archive_pieces, read_archive
 from common.config import RunConfig
 from common.envs import env_spec, make_env
+from common.networks import set_single_thread
 from common.options import dumps_json, to_dict
 from common.run_folder import RunFolder
 from common.validation import RolloutLimits, check_rollout_contents, max_episode_steps
@@ -114,6 +115,7 @@ def load_rollouts(sources: list[str | Path], obs_shape: tuple[int, ...], n_actio
 
 def learn_offline(cfg: RunConfig, sources: list[str | Path], run_dir: str | Path, progress: bool = True) -> dict:
     """Train ``cfg.offline.method`` on the rollouts of ``sources``; writes the run folder, returns the summary."""
+    set_single_thread()  # one torch thread and one BLAS thread, as every lanebus process
     folder = RunFolder(Path(run_dir))
     (folder.root / "logs").mkdir(parents=True, exist_ok=True)
     folder.config.write_text(dumps_json(cfg))

@@ -3,8 +3,12 @@
 On the lane-switch network (an MLP 256-256 over 25 numbers, batches of 32) an update does little
 arithmetic, and autograd's graph, its engine and ``nn.Module`` calls took a third of its time
 (``bench/learner_throughput.py``). For the two shapes :func:`common.networks.q_network` builds, the
-backward pass is short enough to write down; :class:`TDGradient` does it with the same torch kernels
-(``addmm``/``mm``/``sum``) into each parameter's ``.grad``, then the optimizer steps as usual.
+backward pass is short enough to write down. :class:`TDGradient` computes it, and the forward passes
+it needs, in numpy on the parameters' own memory (views, no copies), and writes it into each
+parameter's ``.grad``; the optimizer then steps as usual, in torch. At these sizes most of a torch op's
+time is its dispatch, about three times numpy's, and the products run in the same BLAS kernels' time
+(a gradient 1.5x as fast in numpy, ``bench/learner_throughput.py``). numpy's BLAS runs on one thread, as
+torch does: :func:`common.networks.set_single_thread` sets both.
 
 Shapes, with h_0 = x flattened, z_i = h_i W_i^T + b_i and h_{i+1} = relu(z_i) for the trunk:
 
@@ -24,6 +28,7 @@ prioritized replay's importance weights w, each sample's term times its w.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -32,52 +37,78 @@ from common.networks import DuelingQ
 __all__ = ["Layers", "layers_of", "TDGradient"]
 
 
+def _array(x) -> np.ndarray:
+    """The numpy view of a tensor (no copy), or an array as it is."""
+    return x if isinstance(x, np.ndarray) else x.detach().numpy()
+
+
 class Layers:
-    """A supported Q-network seen as its trunk's Linear layers (each followed by ReLU) and its head(s)."""
+    """A supported Q-network seen as its trunk's Linear layers (each followed by ReLU) and its head(s).
+
+    The weights are read at every call (numpy views of the parameters' memory), so loads of any kind
+    are seen, as in :class:`common.networks.OneObservation`.
+    """
 
     def __init__(self, trunk: list[nn.Linear], head: nn.Linear | None = None,
                  value: nn.Linear | None = None, advantage: nn.Linear | None = None):
         self.trunk, self.head, self.value, self.advantage = trunk, head, value, advantage
+        self.heads = [head] if head is not None else [value, advantage]
 
-    @torch.no_grad()
-    def forward(self, x: torch.Tensor, keep: list[torch.Tensor] | None = None) -> torch.Tensor:
-        """Q(x, .); with ``keep``, every trunk activation h_0..h_k is appended to it."""
-        h = x.reshape(len(x), -1)
+    def weights(self) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[tuple[np.ndarray, np.ndarray]]]:
+        """(W, b) of each trunk layer and of each head, as numpy views."""
+        def wb(layer: nn.Linear):
+            return layer.weight.detach().numpy(), layer.bias.detach().numpy()
+        return [wb(layer) for layer in self.trunk], [wb(layer) for layer in self.heads]
+
+    def forward(self, x, keep: list[np.ndarray] | None = None, weights=None) -> np.ndarray:
+        """Q(x, .) as a float32 array; with ``keep``, every trunk activation h_0..h_k is appended to it."""
+        trunk, heads = self.weights() if weights is None else weights
+        h = _array(x).reshape(len(x), -1)
         if keep is not None:
             keep.append(h)
-        for layer in self.trunk:
-            h = torch.addmm(layer.bias, h, layer.weight.t()).relu_()
+        for w, b in trunk:
+            h = np.matmul(h, w.T)
+            h += b
+            np.maximum(h, 0.0, out=h)
             if keep is not None:
                 keep.append(h)
         if self.head is not None:
-            return torch.addmm(self.head.bias, h, self.head.weight.t())
-        v = torch.addmm(self.value.bias, h, self.value.weight.t())
-        a = torch.addmm(self.advantage.bias, h, self.advantage.weight.t())
-        return a.sub_(a.mean(dim=1, keepdim=True)).add_(v)
+            q = np.matmul(h, heads[0][0].T)
+            q += heads[0][1]
+            return q
+        (wv, bv), (wa, ba) = heads
+        q = np.matmul(h, wa.T)
+        q += ba
+        q -= q.mean(axis=1, keepdims=True)
+        q += np.matmul(h, wv.T)
+        q += bv
+        return q
 
-    @torch.no_grad()
-    def backward(self, g: torch.Tensor, acts: list[torch.Tensor]) -> None:
-        """Write dL/dtheta into each parameter's ``.grad`` from g = dL/dQ and the kept activations."""
+    def backward(self, g: np.ndarray, acts: list[np.ndarray], grads: dict[int, np.ndarray], weights=None) -> None:
+        """Write dL/dtheta into ``grads`` (each parameter's gradient array, by ``id`` of the parameter) from
+        g = dL/dQ and the kept activations."""
+        trunk, heads = self.weights() if weights is None else weights
         h = acts[-1]
         if self.head is not None:
-            torch.mm(g.t(), h, out=self.head.weight.grad)
-            torch.sum(g, 0, out=self.head.bias.grad)
-            dh = g @ self.head.weight
+            np.matmul(g.T, h, out=grads[id(self.head.weight)])
+            g.sum(axis=0, out=grads[id(self.head.bias)])
+            dh = np.matmul(g, heads[0][0])
         else:
-            gv = g.sum(dim=1, keepdim=True)
-            ga = g - g.mean(dim=1, keepdim=True)
-            torch.mm(gv.t(), h, out=self.value.weight.grad)
-            torch.sum(gv, 0, out=self.value.bias.grad)
-            torch.mm(ga.t(), h, out=self.advantage.weight.grad)
-            torch.sum(ga, 0, out=self.advantage.bias.grad)
-            dh = torch.addmm(gv @ self.value.weight, ga, self.advantage.weight)
+            gv = g.sum(axis=1, keepdims=True)
+            ga = g - g.mean(axis=1, keepdims=True)
+            np.matmul(gv.T, h, out=grads[id(self.value.weight)])
+            gv.sum(axis=0, out=grads[id(self.value.bias)])
+            np.matmul(ga.T, h, out=grads[id(self.advantage.weight)])
+            ga.sum(axis=0, out=grads[id(self.advantage.bias)])
+            dh = np.matmul(gv, heads[0][0])
+            dh += np.matmul(ga, heads[1][0])
         for i in range(len(self.trunk) - 1, -1, -1):
             layer = self.trunk[i]
-            dz = torch.ops.aten.threshold_backward(dh, acts[i + 1], 0.0)  # dh * [h > 0], ReLU's own backward
-            torch.mm(dz.t(), acts[i], out=layer.weight.grad)
-            torch.sum(dz, 0, out=layer.bias.grad)
+            dh *= acts[i + 1] > 0  # dz = dh * [h > 0], ReLU's backward
+            np.matmul(dh.T, acts[i], out=grads[id(layer.weight)])
+            dh.sum(axis=0, out=grads[id(layer.bias)])
             if i > 0:
-                dh = dz @ layer.weight
+                dh = np.matmul(dh, trunk[i][0])
 
 
 def _mlp_linears(seq: nn.Module) -> list[nn.Linear] | None:
@@ -121,28 +152,35 @@ class TDGradient:
         self.loss = loss
         self.params = list(q.parameters())
         self.grads = [torch.zeros_like(p) for p in self.params] if grads is None else list(grads)
+        self.grad_arrays = {id(p): buf.numpy() for p, buf in zip(self.params, self.grads)}  # views, no copies
 
-    @torch.no_grad()
-    def next_q(self, next_obs: torch.Tensor, double: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def next_q(self, next_obs, double: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Q(x', .; theta_old), and Q(x', .; theta) for Double DQN: the inputs of ``td_target``."""
-        return self.target.forward(next_obs), self.online.forward(next_obs) if double else None
+        return (torch.from_numpy(self.target.forward(next_obs)),
+                torch.from_numpy(self.online.forward(next_obs)) if double else None)
 
-    @torch.no_grad()
-    def __call__(self, obs: torch.Tensor, actions: torch.Tensor, target: torch.Tensor,
-                 weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, obs, actions, target, weights=None) -> tuple[torch.Tensor, torch.Tensor]:
         """Q(x, .; theta) of the batch and Q(x, a; theta) at its actions (``learner.dqn.chosen_td_loss``'s
         input); the TD loss's gradient toward ``target`` (each sample's term times its importance weight,
-        prioritized replay) is left in the parameters' ``.grad``."""
-        acts: list[torch.Tensor] = []
-        q = self.online.forward(obs, keep=acts)
-        index = actions.long().view(-1, 1)
-        chosen = q.gather(1, index).squeeze_(1)
-        diff = chosen - target
-        n = len(actions)
-        grad = diff.clamp_(-1.0, 1.0).div_(n) if self.loss == "huber" else diff.mul_(2.0 / n)
-        g = torch.zeros_like(q).scatter_(1, index, (grad if weights is None else grad.mul_(weights)).unsqueeze_(1))
+        prioritized replay) is left in the parameters' ``.grad``. Tensors or arrays."""
+        acts: list[np.ndarray] = []
+        weights_now = self.online.weights()
+        q = self.online.forward(obs, keep=acts, weights=weights_now)
+        n = len(q)
+        rows, index = np.arange(n), _array(actions).astype(np.intp, copy=False)
+        chosen = q[rows, index]
+        diff = chosen - _array(target)
+        if self.loss == "huber":
+            grad = np.clip(diff, -1.0, 1.0, out=diff)
+            grad /= np.float32(n)
+        else:
+            grad = diff * np.float32(2.0 / n)
+        if weights is not None:
+            grad *= _array(weights)
+        g = np.zeros_like(q)
+        g[rows, index] = grad
         for p, buf in zip(self.params, self.grads):
             if p.grad is not buf:
                 p.grad = buf
-        self.online.backward(g, acts)
-        return q, chosen
+        self.online.backward(g, acts, self.grad_arrays, weights=weights_now)
+        return torch.from_numpy(q), torch.from_numpy(chosen)
