@@ -45,20 +45,27 @@ def _array(x) -> np.ndarray:
 class Layers:
     """A supported Q-network seen as its trunk's Linear layers (each followed by ReLU) and its head(s).
 
-    The weights are read at every call (numpy views of the parameters' memory), so loads of any kind
-    are seen, as in :class:`common.networks.OneObservation`.
+    The weights are numpy views of the parameters' memory, made again whenever a parameter's memory
+    moved (``p.data = ...``, as ES's ``vector_to_parameters`` does); in-place loads are seen as they are.
     """
 
     def __init__(self, trunk: list[nn.Linear], head: nn.Linear | None = None,
                  value: nn.Linear | None = None, advantage: nn.Linear | None = None):
         self.trunk, self.head, self.value, self.advantage = trunk, head, value, advantage
         self.heads = [head] if head is not None else [value, advantage]
+        self._params = [p for layer in self.trunk + self.heads for p in (layer.weight, layer.bias)]
+        self._where: tuple[int, ...] = ()
+        self._views = None
 
     def weights(self) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[tuple[np.ndarray, np.ndarray]]]:
         """(W, b) of each trunk layer and of each head, as numpy views."""
-        def wb(layer: nn.Linear):
-            return layer.weight.detach().numpy(), layer.bias.detach().numpy()
-        return [wb(layer) for layer in self.trunk], [wb(layer) for layer in self.heads]
+        where = tuple(p.data_ptr() for p in self._params)
+        if where != self._where:  # a view holds its memory alive, so the same address is the same memory
+            def wb(layer: nn.Linear):
+                return layer.weight.detach().numpy(), layer.bias.detach().numpy()
+            self._views = [wb(layer) for layer in self.trunk], [wb(layer) for layer in self.heads]
+            self._where = where
+        return self._views
 
     def forward(self, x, keep: list[np.ndarray] | None = None, weights=None) -> np.ndarray:
         """Q(x, .) as a float32 array; with ``keep``, every trunk activation h_0..h_k is appended to it."""

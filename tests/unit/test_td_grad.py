@@ -146,3 +146,17 @@ def test_trainer_draws_the_batches_and_bumps_the_versions_of_one_by_one():
     assert trainer.updates > 40 and version >= 8
     for a, b in zip(trainer.nets.q.parameters(), ref.q.parameters()):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_the_numpy_views_follow_a_parameter_whose_memory_moved():
+    """Loads in place and ``p.data = ...`` (ES's vector_to_parameters) are both seen by the next forward."""
+    torch.manual_seed(1)
+    q = q_network((5, 5), 3, (16,))
+    layers = layers_of(q)
+    x = np.random.default_rng(0).standard_normal((4, 5, 5)).astype(np.float32)
+    np.testing.assert_allclose(layers.forward(x), q(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
+    with torch.no_grad():
+        q[1].weight.mul_(2.0)  # in place
+    np.testing.assert_allclose(layers.forward(x), q(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
+    torch.nn.utils.vector_to_parameters(torch.randn(sum(p.numel() for p in q.parameters())), q.parameters())
+    np.testing.assert_allclose(layers.forward(x), q(torch.from_numpy(x)).detach().numpy(), rtol=1e-5, atol=1e-6)
