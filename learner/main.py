@@ -25,7 +25,7 @@ from common.envs import env_spec, make_env
 from common.options import to_dict
 from common.role import Role
 from common.run_folder import RunFolder
-from common.validation import RolloutLimits, max_episode_steps
+from common.validation import RolloutLimits, accepted_actor_ids, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
 from learner.catch_up import CatchUp
@@ -38,6 +38,30 @@ __all__ = ["Learner", "run_learner"]
 log = logging.getLogger("lanebus.learner")
 
 CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
+CREDIT_EVERY_S = 0.02  # a changed credit goes out at most this often...
+CREDIT_LAZY_S = 0.1  # ...and at most this often while each actor's share of the last one left it this much room:
+CREDIT_LAZY_ROOM = 128  # env steps
+
+
+def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float, actors: int) -> bool:
+    """Whether a credit (insert_limit, inserted) = ``state`` goes out ``since`` s after ``sent`` went out.
+
+    A changed one goes out after CREDIT_EVERY_S, or after CREDIT_LAZY_S while both ``sent`` and ``state``
+    leave every one of ``actors`` at least CREDIT_LAZY_ROOM steps (an actor then runs out only past 1280
+    steps/s); any one after CREDIT_REPEAT_S. Fewer credits are fewer messages for the learner, the
+    router, the recorder and the actors, and a late one only holds an actor back, as its limit is below
+    the next one's; the credit that ends the budget (no room) goes at once.
+
+        >>> credit_due((1000, 100), (1008, 108), 0.05, actors=2)  # 450 steps of room each: it waits
+        False
+        >>> credit_due((1000, 900), (1008, 908), 0.05, actors=2)  # 50 each: it goes
+        True
+    """
+    if since > CREDIT_REPEAT_S:
+        return True
+    if state == sent or since <= CREDIT_EVERY_S:
+        return False
+    return since > CREDIT_LAZY_S or min(sent[0] - sent[1], state[0] - state[1]) // max(actors, 1) < CREDIT_LAZY_ROOM
 
 
 class Learner(Role):
@@ -169,12 +193,13 @@ class Learner(Role):
         self.weights_published += 1
 
     def publish_credit(self, force: bool = False) -> None:
-        """Tell actors what the learner has and accepts: when that changed (at most every 20 ms), and
-        every CREDIT_REPEAT_S regardless, so a lost or forged credit cannot hold actors for long."""
+        """Tell actors what the learner has and accepts: when that changed (:func:`credit_due`), and every
+        CREDIT_REPEAT_S regardless, so a lost or forged credit cannot hold actors for long."""
         # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
         state = (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
         since = time.monotonic() - self.credit_at
-        if force or since > CREDIT_REPEAT_S or (state != self.credit_sent and since > 0.02):
+        actors = max(accepted_actor_ids(self.cfg), len(self.received_steps))
+        if force or credit_due(self.credit_sent, state, since, actors):
             self.credit_sent, self.credit_at = state, time.monotonic()
             self.credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
                                                         received=dict(self.received_steps), wall_time=time.time())))
