@@ -47,10 +47,11 @@ def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float, acto
     """Whether a credit (insert_limit, inserted) = ``state`` goes out ``since`` s after ``sent`` went out.
 
     A changed one goes out after CREDIT_EVERY_S, or after CREDIT_LAZY_S while both ``sent`` and ``state``
-    leave every one of ``actors`` at least CREDIT_LAZY_ROOM steps (an actor then runs out only past 1280
-    steps/s); any one after CREDIT_REPEAT_S. Fewer credits are fewer messages for the learner, the
-    router, the recorder and the actors, and a late one only holds an actor back, as its limit is below
-    the next one's; the credit that ends the budget (no room) goes at once.
+    leave room for CREDIT_LAZY_ROOM steps for each of ``actors`` and for 4 times what they would send
+    over CREDIT_LAZY_S at the rate they sent since ``sent`` (so fast actors, CartPole's or the ingest
+    benchmark's, keep the fast cadence); any one after CREDIT_REPEAT_S. Fewer credits are fewer
+    messages for the learner, the router, the recorder and the actors, and a late one only holds an
+    actor back, as its limit is below the next one's; the credit that ends the budget (no room) goes at once.
 
         >>> credit_due((1000, 100), (1008, 108), 0.05, actors=2)  # 450 steps of room each: it waits
         False
@@ -61,7 +62,11 @@ def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float, acto
         return True
     if state == sent or since <= CREDIT_EVERY_S:
         return False
-    return since > CREDIT_LAZY_S or min(sent[0] - sent[1], state[0] - state[1]) // max(actors, 1) < CREDIT_LAZY_ROOM
+    if since > CREDIT_LAZY_S:
+        return True
+    room = min(sent[0] - sent[1], state[0] - state[1])
+    coming = (state[1] - sent[1]) * CREDIT_LAZY_S / since  # what the actors would send over a lazy wait
+    return room < max(CREDIT_LAZY_ROOM * max(actors, 1), 4 * coming)
 
 
 class Learner(Role):
