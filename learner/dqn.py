@@ -121,9 +121,10 @@ class QNetworks:
         """One SGD step per batch, in order, each the step :meth:`update` takes on it; the last step's stats.
 
         With the hand-written gradient, the target network is the same for every step of a run that no
-        refresh falls in, so its forward pass over all their next observations is one matrix product (k
-        batches of 32 rows as one of 32k: on this CPU a row of a larger product costs about half), and
-        the loss and the mean Q-value, which only the last step reports, are computed for it alone.
+        refresh falls in, so its forward pass over all their next observations is one matrix product per
+        layer (k batches of 32 rows as one of 32k rows: one call instead of k, and a larger product runs
+        nearer the BLAS kernel's peak), and the loss and the mean Q-value, which only the last step
+        reports, are computed for it alone.
         """
         if self.td_grad is None or cql_alpha != 0:
             stats: dict[str, float] = {}

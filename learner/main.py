@@ -39,7 +39,7 @@ log = logging.getLogger("lanebus.learner")
 
 CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
 CREDIT_EVERY_S = 0.02  # a changed credit goes out at most this often...
-CREDIT_LAZY_S = 0.1  # ...and at most this often while each actor's share of the last one left it this much room:
+CREDIT_LAZY_S = 0.1  # ...and at most this often while each actor has room for this many steps (credit_due):
 CREDIT_LAZY_ROOM = 128  # env steps
 
 

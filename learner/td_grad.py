@@ -6,9 +6,10 @@ arithmetic, and autograd's graph, its engine and ``nn.Module`` calls took a thir
 backward pass is short enough to write down. :class:`TDGradient` computes it, and the forward passes
 it needs, in numpy on the parameters' own memory (views, no copies), and writes it into each
 parameter's ``.grad``; the optimizer then steps as usual, in torch. At these sizes most of a torch op's
-time is its dispatch, about three times numpy's, and the products run in the same BLAS kernels' time
-(a gradient 1.5x as fast in numpy, ``bench/learner_throughput.py``). numpy's BLAS runs on one thread, as
-torch does: :func:`common.networks.set_single_thread` sets both.
+time is its dispatch, several times numpy's, while the products take the same time in either BLAS
+(with FlatAdam's direct kernel call, an update taken alone runs at 2.55 of SB3's rate against 2.38:
+``bench/learner_throughput.py``'s "one update a call" line beside the code before, README "Speed").
+numpy's BLAS runs on one thread, as torch does: :func:`common.networks.set_single_thread` sets both.
 
 Shapes, with h_0 = x flattened, z_i = h_i W_i^T + b_i and h_{i+1} = relu(z_i) for the trunk:
 
