@@ -145,7 +145,7 @@ class QNetworks:
         def joined(name: str) -> torch.Tensor:
             return torch.from_numpy(getattr(run[0], name) if len(run) == 1 else
                                     np.concatenate([getattr(b, name) for b in run]))
-        next_q_target = torch.from_numpy(self.td_grad.target.forward(joined("next_obs").numpy()))
+        next_q_target, _ = self.td_grad.next_q(joined("next_obs"), double=False)
         if not self.cfg.double:
             next_q_target = td_target(joined("rewards"), next_q_target, joined("terminated"), joined("discounts"))
         return list(next_q_target.split([len(b.actions) for b in run]))

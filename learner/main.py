@@ -25,7 +25,7 @@ from common.envs import env_spec, make_env
 from common.options import to_dict
 from common.role import Role
 from common.run_folder import RunFolder
-from common.validation import RolloutLimits, accepted_actor_ids, max_episode_steps
+from common.validation import RolloutLimits, max_episode_steps
 from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
 from learner.catch_up import CatchUp
@@ -105,6 +105,7 @@ class Learner(Role):
                        self.cfg.dqn.updates_per_step)
         self.scores = ActorScores(self.cfg.eval, self.selector) if by == "actors" and self.trainer.network is not None else None
         limits = RolloutLimits.for_run(self.cfg, obs_shape, n_actions, max_episode_steps(self.env), unroll(self.cfg))
+        self.actor_count = limits.actors  # actor ids 0..N-1 this run takes pieces from; credit_due counts them
         self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
         if self.resume:
             self._load_resume_state()
@@ -203,7 +204,7 @@ class Learner(Role):
         # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
         state = (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
         since = time.monotonic() - self.credit_at
-        actors = max(accepted_actor_ids(self.cfg), len(self.received_steps))
+        actors = max(self.actor_count, len(self.received_steps))
         if force or credit_due(self.credit_sent, state, since, actors):
             self.credit_sent, self.credit_at = state, time.monotonic()
             self.credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
