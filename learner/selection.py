@@ -2,8 +2,8 @@
 
 Every ``select_every`` updates the greedy policy (argmax of the network's outputs: Q-values or
 logits) plays ``select_episodes`` episodes on seeds 20000+k, which the final evaluation
-(10000+k) never uses, and the best-scoring weights are kept; the run's checkpoint is then that
-copy. Who plays them (``--eval.select-by``, resolved by :func:`scored_by`):
+(10000+k) never uses, and the best-scoring weights (of equal scores, the later) are kept; the run's
+checkpoint is then that copy. Who plays them (``--eval.select-by``, resolved by :func:`scored_by`):
 
 - **the learner**, inside its loop (:meth:`BestWeights.maybe_score`): extra env steps on the
   learner's core, during which it takes in and trains nothing;
@@ -99,10 +99,17 @@ class BestWeights:
         self._next = updates + self.cfg.select_every
 
     def offer(self, score: float, updates: int, state: dict[str, torch.Tensor]) -> bool:
-        """A finished scoring of the weights ``state`` (after ``updates``); True if it is the new best."""
+        """A finished scoring of the weights ``state`` (after ``updates``); True if it is the new best.
+
+        A tie goes to the later weights: where returns are capped (CartPole's 500) several scorings often
+        tie at the cap, and the later weights have trained longer, at the annealed learning rate's lower
+        step (in-process CartPole DQN, 10 runs with the learning test's config: in the 9 where scorings tied
+        at 500, the first tied weights scored 465.1-500 on 30 other seeds, two of them below 500, and the
+        last 500 in all 9).
+        """
         self.scores += 1
         self.last_score = float(score)
-        if self.last_score > self.best_score:
+        if self.last_score >= self.best_score:
             self.best_score, self.best_updates = self.last_score, updates
             self.best_state = {k: v.detach().clone() for k, v in state.items()}
             return True

@@ -30,6 +30,15 @@ def test_the_checkpoint_keeps_the_best_scoring_weights_not_the_last():
     assert sel.metrics()["select/scores"] == 3 and sel.metrics()["select/best_updates"] == 20
 
 
+def test_of_equal_scores_the_later_weights_are_kept():
+    """Capped returns tie often (CartPole's 500): the later of two equal scorings has trained longer."""
+    sel = BestWeights(make_env(EnvConfig(id="CartPole-v1")), EvalConfig(select_every=10, select_episodes=1))
+    early, late = {"w": torch.zeros(2)}, {"w": torch.ones(2)}
+    assert sel.offer(500.0, 10, early) and sel.offer(500.0, 20, late)
+    assert not sel.offer(499.0, 30, {"w": torch.full((2,), 2.0)})
+    assert sel.best_updates == 20 and torch.equal(sel.best_state["w"], late["w"])
+
+
 def test_selection_is_on_by_default_and_off_with_zero():
     assert EvalConfig().select_every == 1000 and EvalConfig().select_episodes == 5
     sel = BestWeights(make_env(EnvConfig(id="CartPole-v1")), EvalConfig(select_every=0))
