@@ -29,7 +29,7 @@ from learner.replay import Batch, ReplayBuffer
 from learner.resume import numpy_rng_state, set_numpy_rng_state
 from learner.td_grad import TDGradient, layers_of
 
-__all__ = ["td_target", "td_loss", "chosen_td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
+__all__ = ["td_target", "td_target_array", "td_loss", "chosen_td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 
 
 def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: torch.Tensor,
@@ -41,6 +41,20 @@ def td_target(rewards: torch.Tensor, next_q_target: torch.Tensor, terminated: to
     else:
         next_value = next_q_target.gather(1, next_q_online.argmax(dim=1, keepdim=True)).squeeze(1)
     return rewards + gamma * next_value * (~terminated).to(rewards.dtype)
+
+
+def td_target_array(rewards: np.ndarray, next_q_target: np.ndarray, terminated: np.ndarray,
+                    gamma: float | np.ndarray, next_q_online: np.ndarray | None = None) -> np.ndarray:
+    """:func:`td_target`'s arithmetic, in the same order, on numpy arrays (the hand-written gradient's path).
+
+    >>> td_target_array(np.array([1.0, 1.0]), np.array([[2.0, 3.0], [5.0, 4.0]]), np.array([False, True]), 0.5)
+    array([2.5, 1. ])
+    """
+    if next_q_online is None:
+        next_value = next_q_target.max(axis=1)
+    else:
+        next_value = np.take_along_axis(next_q_target, next_q_online.argmax(axis=1)[:, None], axis=1)[:, 0]
+    return rewards + gamma * next_value * ~terminated
 
 
 def td_loss(q: torch.Tensor, actions: torch.Tensor, target: torch.Tensor, kind: str = "huber",
@@ -139,28 +153,32 @@ class QNetworks:
             done += len(run)
         return stats
 
-    def _targets(self, run: list[Batch]) -> list[torch.Tensor]:
+    def _targets(self, run: list[Batch]) -> list[np.ndarray]:
         """Each batch's TD target from one forward pass of the target network over the run's next observations;
         with Double DQN each batch's Q(x', .; theta_old), as the online network picks a' at the batch's own step."""
-        def joined(name: str) -> torch.Tensor:
-            return torch.from_numpy(getattr(run[0], name) if len(run) == 1 else
-                                    np.concatenate([getattr(b, name) for b in run]))
-        next_q_target, _ = self.td_grad.next_q(joined("next_obs"), double=False)
+        def joined(name: str) -> np.ndarray:
+            return getattr(run[0], name) if len(run) == 1 else np.concatenate([getattr(b, name) for b in run])
+        next_q_target = self.td_grad.target.forward(joined("next_obs"))
         if not self.cfg.double:
-            next_q_target = td_target(joined("rewards"), next_q_target, joined("terminated"), joined("discounts"))
-        return list(next_q_target.split([len(b.actions) for b in run]))
+            next_q_target = td_target_array(joined("rewards"), next_q_target, joined("terminated"),
+                                            joined("discounts"))
+        return np.split(next_q_target, np.cumsum([len(b.actions) for b in run[:-1]]))
 
-    def _manual_update(self, batch: Batch, target: torch.Tensor, report: bool) -> dict[str, float]:
-        """The hand-written gradient's step toward ``target`` (with Double DQN, Q(x', .; theta_old) to finish)."""
-        weights = None if batch.weights is None else torch.from_numpy(batch.weights)
+    def _manual_update(self, batch: Batch, target: np.ndarray, report: bool) -> dict[str, float]:
+        """The hand-written gradient's step toward ``target`` (with Double DQN, Q(x', .; theta_old) to finish),
+        in numpy up to the optimizer (at batch 32 a torch op's dispatch costs more than its arithmetic)."""
         if self.cfg.double:
-            target = td_target(torch.from_numpy(batch.rewards), target, torch.from_numpy(batch.terminated),
-                               torch.from_numpy(batch.discounts),
-                               torch.from_numpy(self.td_grad.online.forward(batch.next_obs)))
-        q, chosen = self.td_grad(batch.obs, batch.actions, target, weights)
-        stats = ({"losses/td_loss": float(chosen_td_loss(chosen, target, self.cfg.loss, weights)),
-                  "losses/q_values": float(q.mean())} if report else {})
-        return self._step(chosen, target, weights, stats)
+            target = td_target_array(batch.rewards, target, batch.terminated, batch.discounts,
+                                     self.td_grad.online.forward(batch.next_obs))
+        q, chosen = self.td_grad(batch.obs, batch.actions, target, batch.weights)
+        if batch.weights is not None:  # prioritized replay: |Q(x, a) - target| before this step, the new priorities
+            self.td_abs = np.abs(chosen.numpy() - target)
+        stats = {}
+        if report:
+            weights = None if batch.weights is None else torch.from_numpy(batch.weights)
+            stats = {"losses/td_loss": float(chosen_td_loss(chosen, torch.from_numpy(target), self.cfg.loss, weights)),
+                     "losses/q_values": float(q.mean())}
+        return self._step(stats)
 
     def _autograd_update(self, batch: Batch, cql_alpha: float) -> dict[str, float]:
         obs = torch.from_numpy(batch.obs)
@@ -182,15 +200,14 @@ class QNetworks:
             stats["losses/cql_penalty"] = float(penalty.item())
         self.opt.zero_grad()
         loss.backward()
-        stats = {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()), **stats}
-        return self._step(chosen, target, weights, stats)
-
-    def _step(self, chosen: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None,
-              stats: dict[str, float]) -> dict[str, float]:
-        """The optimizer's step on the gradient in ``.grad``: the learning-rate schedule, clipping, Adam, the
-        target refresh when it is due; ``stats`` gains the gradient's norm."""
         if weights is not None:  # prioritized replay: |Q(x, a) - target| before this step, the batch's new priorities
             self.td_abs = (chosen.detach() - target).abs_().numpy()
+        stats = {"losses/td_loss": float(loss.item()), "losses/q_values": float(q.detach().mean().item()), **stats}
+        return self._step(stats)
+
+    def _step(self, stats: dict[str, float]) -> dict[str, float]:
+        """The optimizer's step on the gradient in ``.grad``: the learning-rate schedule, clipping, Adam, the
+        target refresh when it is due; ``stats`` gains the gradient's norm."""
         if self.cfg.lr_end_fraction != 1.0 and self.total_updates > 0:
             frac = min(1.0, self.updates / self.total_updates)
             for group in self.opt.param_groups:

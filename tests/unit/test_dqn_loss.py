@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from common.config import DQNConfig
-from learner.dqn import QNetworks, insert_limit, td_loss, td_target, updates_due
+from learner.dqn import QNetworks, insert_limit, td_loss, td_target, td_target_array, updates_due
 from learner.replay import Batch
 
 
@@ -25,6 +25,19 @@ def test_double_dqn_scores_the_online_argmax_with_the_target_net():
     next_q_online = torch.tensor([[9.0, 0.0], [0.0, 9.0]])  # picks a'=0, then a'=1
     out = td_target(rewards, next_q_target, torch.tensor([False, False]), 0.5, next_q_online)
     assert torch.allclose(out, torch.tensor([0.5 * 2.0, 1.0 + 0.5 * 1.0]))
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_the_numpy_td_target_is_the_torch_one_to_the_bit(double):
+    """The hand-written gradient's path (td_target_array) computes td_target's numbers exactly."""
+    rng = np.random.default_rng(3)
+    rewards, discounts = rng.normal(size=64).astype(np.float32), rng.uniform(0.5, 1, 64).astype(np.float32)
+    next_q_target, next_q_online = rng.normal(size=(2, 64, 3)).astype(np.float32)
+    terminated = rng.random(64) < 0.3
+    want = td_target(*map(torch.from_numpy, (rewards, next_q_target, terminated, discounts)),
+                     torch.from_numpy(next_q_online) if double else None).numpy()
+    got = td_target_array(rewards, next_q_target, terminated, discounts, next_q_online if double else None)
+    assert got.dtype == want.dtype == np.float32 and np.array_equal(got, want)
 
 
 def test_huber_and_mse_losses_by_hand():
