@@ -196,7 +196,8 @@ def part_ingest(args) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cfg = RunConfig(run=run, actors=args.actors, force_actors=True, steps=10**9, resume_every=0,
                     bus=BusConfig(connect=endpoint, listen=endpoint, auth=False),
-                    dqn=DQNConfig(unroll=args.unroll, updates_per_step=args.updates_per_step),
+                    dqn=DQNConfig(unroll=args.unroll, updates_per_step=args.updates_per_step,
+                                  credit_slack=args.credit_slack),
                     eval=EvalConfig(select_every=0))
     learner_metrics: list[tuple[float, dict]] = []
     tmp = tempfile.mkdtemp(prefix="ingest-", dir=args.out.parent)
@@ -250,6 +251,8 @@ def part_ingest(args) -> dict:
 
 
 def main() -> int:
+    from common.config import DQNConfig
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--part", choices=("updates", "ingest", "both"), default="both",
                         help="which measurement (default: both)")
@@ -265,6 +268,10 @@ def main() -> int:
                              "are 40 steps and no piece may be longer; default: 40, a whole episode per piece)")
     parser.add_argument("--updates-per-step", type=float, default=0.001,
                         help="the learner's --dqn.updates-per-step while it ingests (default: 0.001)")
+    parser.add_argument("--credit-slack", type=int, default=DQNConfig.credit_slack,
+                        help="ingest: the learner's --dqn.credit-slack, the env steps actors may run ahead "
+                             f"(default: the run default, {DQNConfig.credit_slack}); the actors wait on credits "
+                             "most of the time, so this and the credit's round trip set the rate")
     parser.add_argument("--seconds", type=float, default=20.0, help="how long the actors publish (default: 20)")
     parser.add_argument("--out", type=Path, default=Path("/tmp/lanebus-bench/learner_throughput.json"),
                         help="where the figures go as JSON")
@@ -276,6 +283,8 @@ def main() -> int:
         parser.error(f"--unroll {args.unroll} is out of range: at most 40 (a lane-switch episode)")
     if args.seconds < 2 or args.updates_per_step <= 0:
         parser.error("--seconds must be >= 2 and --updates-per-step > 0")
+    if args.credit_slack < 0:
+        parser.error(f"--credit-slack {args.credit_slack} is out of range: it must be >= 0")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     out = {}
     if args.part in ("updates", "both"):

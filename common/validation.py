@@ -66,6 +66,9 @@ class RolloutLimits:
                    unroll if unroll > 0 else episode_steps, episode_steps, bool(cfg.env.mask_no_ops))
 
 
+_FLOAT32 = np.dtype(np.float32)
+
+
 def _finite(name: str, a: np.ndarray) -> None:
     if a.dtype.kind == "f" and not np.isfinite(a).all():
         raise WireError("not_finite", f"{name} holds NaN or infinite values")
@@ -100,7 +103,7 @@ def check_rollout_contents(msg, arrays: dict[str, np.ndarray], limits: RolloutLi
         if not masks[np.arange(t), actions].all():
             raise WireError("bad_mask", "an action its own step's mask rules out")
     for name in ("observations", "rewards", "log_probs"):
-        if arrays[name].dtype.name != "float32":
+        if arrays[name].dtype != _FLOAT32:  # not dtype.name, which builds a string (5 µs) on every call
             raise WireError("bad_dtype", f"{name} are {arrays[name].dtype.name}, not float32")
         _finite(name, arrays[name])
     if (arrays["log_probs"] > 1e-6).any():

@@ -12,6 +12,8 @@ raw little-endian bytes with dtype and shape.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from google.protobuf.message import DecodeError
 
@@ -29,6 +31,7 @@ MESSAGE_TYPES = {cls.DESCRIPTOR.name: cls for cls in (Rollout, Weights, Metrics,
 # dtypes allowed on the wire; anything else is a malformed message.
 _DTYPES = {"float32", "float64", "float16", "int8", "int16", "int32", "int64", "uint8",
            "uint16", "uint32", "uint64", "bool"}
+_LITTLE = {name: np.dtype(name).newbyteorder("<") for name in _DTYPES}  # each as the wire's bytes hold it
 
 
 class WireError(ValueError):
@@ -48,15 +51,21 @@ def from_numpy(array) -> Array:
 
 
 def to_numpy(msg: Array) -> np.ndarray:
-    """A read-only view (no copy) of the array's bytes; WireError if they do not fit."""
-    if msg.dtype not in _DTYPES:
+    """A read-only view (no copy) of the array's bytes; WireError if they do not fit.
+
+    Every piece's four arrays come through here on the learner's delivery thread, so it keeps to
+    Python ints and a looked-up dtype (``np.prod`` and ``np.dtype(name)`` took 2/3 of its 22 µs).
+    """
+    dtype = _LITTLE.get(msg.dtype)
+    if dtype is None:
         raise WireError("bad_dtype", f"unknown dtype {msg.dtype!r}")
-    dtype = np.dtype(msg.dtype).newbyteorder("<")
     shape = tuple(msg.shape)
-    expected = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-    if len(msg.data) != expected:
-        raise WireError("bad_shape", f"{len(msg.data)} bytes for shape {shape} of {msg.dtype}")
-    return np.frombuffer(msg.data, dtype=dtype).reshape(shape)
+    if shape and min(shape) < 0:
+        raise WireError("bad_shape", f"a negative dimension in shape {shape}")
+    data = msg.data
+    if len(data) != math.prod(shape) * dtype.itemsize:
+        raise WireError("bad_shape", f"{len(data)} bytes for shape {shape} of {msg.dtype}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
 def encode(message) -> bytes:

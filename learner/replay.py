@@ -56,18 +56,25 @@ class ReplayBuffer:
         A truncated piece is not terminal: its last x' is still bootstrapped from.
         """
         t = len(actions)
-        ahead = np.minimum(np.arange(t) + self.n_step, t)  # t + k: where each transition bootstraps
-        returns = np.zeros(t, np.float64)
-        for i in range(self.n_step):  # R_t = sum_{i<k} gamma^i r_{t+i}
-            src = np.arange(t) + i
-            ok = src < ahead
-            returns[ok] += self.gamma ** i * rewards[src[ok]]
-        idx = (self.inserted + np.arange(t)) % self.capacity
+        k = np.arange(t)
+        ahead = np.minimum(k + self.n_step, t)  # t + k: where each transition bootstraps
+        if self.n_step == 1:
+            returns = rewards  # R_t = r_t
+        else:
+            returns = np.zeros(t, np.float64)
+            for i in range(self.n_step):  # R_t = sum_{i<k} gamma^i r_{t+i}
+                src = k + i
+                ok = src < ahead
+                returns[ok] += self.gamma ** i * rewards[src[ok]]
+        start = self.inserted % self.capacity
+        # the piece's slots: a slice while it does not wrap round the ring (the usual case, and several
+        # times faster to write than an index array), else each transition's slot
+        idx = slice(start, start + t) if start + t <= self.capacity else (self.inserted + k) % self.capacity
         self.obs[idx] = observations[:-1]
-        self.next_obs[idx] = observations[ahead]
+        self.next_obs[idx] = observations[1:] if self.n_step == 1 else observations[ahead]
         self.actions[idx] = actions
         self.rewards[idx] = returns
-        self.discounts[idx] = self.gamma ** (ahead - np.arange(t))
+        self.discounts[idx] = self.gamma ** (ahead - k)
         self.terminated[idx] = bool(terminated) & (ahead == t)
         self.inserted += t
 
