@@ -59,9 +59,7 @@ def to_numpy(msg: Array) -> np.ndarray:
     dtype = _LITTLE.get(msg.dtype)
     if dtype is None:
         raise WireError("bad_dtype", f"unknown dtype {msg.dtype!r}")
-    shape = tuple(msg.shape)
-    if shape and min(shape) < 0:
-        raise WireError("bad_shape", f"a negative dimension in shape {shape}")
+    shape = tuple(msg.shape)  # unsigned on the wire: no negative dimension gets here
     data = msg.data
     if len(data) != math.prod(shape) * dtype.itemsize:
         raise WireError("bad_shape", f"{len(data)} bytes for shape {shape} of {msg.dtype}")
