@@ -57,12 +57,14 @@ def test_runs_use_a_standalone_router_that_outlives_them(tmp_path, endpoint):
 
 def test_an_actor_started_by_hand_joins_a_running_run(tmp_path, endpoint):
     """The run's launcher starts one actor; a second one, started by hand with the run's config.json (as on
-    another host), joins through the same router, gets the weights and is learned from and archived."""
+    another host), joins through the same router, gets the weights and is learned from and archived.
+    (20k steps: with 6000, one CI run's learner had nothing from actor 0, most likely because on the
+    loaded machine the hand-started actor used the whole budget before the launcher's had started.)"""
     router, log = _start_router(tmp_path, endpoint)
     extra = None
     try:
         launcher = subprocess.Popen(
-            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "6000", "--actors", "1",
+            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "1",
              "--actor-ids", "2", "--dqn.hidden", "16", "--eval.episodes", "2", "--eval.select-every", "0",
              "--run", "joined", "--out", str(tmp_path), "--bus.connect", endpoint, "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
