@@ -38,35 +38,21 @@ __all__ = ["Learner", "run_learner"]
 log = logging.getLogger("lanebus.learner")
 
 CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
-CREDIT_EVERY_S = 0.02  # a changed credit goes out at most this often...
-CREDIT_LAZY_S = 0.1  # ...and at most this often while each actor has room for this many steps (credit_due):
-CREDIT_LAZY_ROOM = 128  # env steps
+CREDIT_EVERY_S = 0.02  # a changed credit goes out at most this often
 
 
-def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float, actors: int) -> bool:
-    """Whether a credit (insert_limit, inserted) = ``state`` goes out ``since`` s after ``sent`` went out.
+def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float) -> bool:
+    """Whether a credit (insert_limit, inserted) = ``state`` goes out ``since`` s after ``sent`` went out:
+    a changed one after CREDIT_EVERY_S, any one after CREDIT_REPEAT_S.
 
-    A changed one goes out after CREDIT_EVERY_S, or after CREDIT_LAZY_S while both ``sent`` and ``state``
-    leave room for CREDIT_LAZY_ROOM steps for each of ``actors`` and for 4 times what they would send
-    over CREDIT_LAZY_S at the rate they sent since ``sent`` (so fast actors, CartPole's or the ingest
-    benchmark's, keep the fast cadence); any one after CREDIT_REPEAT_S. Fewer credits are fewer
-    messages for the learner, the router, the recorder and the actors, and a late one only holds an
-    actor back, as its limit is below the next one's; the credit that ends the budget (no room) goes at once.
+    (A lazier rule, holding a changed credit up to 100 ms while every actor had room, sent a third as
+    many credits in lane-switch runs; it was taken out again because the distributed CartPole DQN runs
+    of the test suite ended short in three CI runs in a row while it was in, and in none of nine before.)
 
-        >>> credit_due((1000, 100), (1008, 108), 0.05, actors=2)  # 450 steps of room each: it waits
-        False
-        >>> credit_due((1000, 900), (1008, 908), 0.05, actors=2)  # 50 each: it goes
-        True
+        >>> credit_due((1000, 100), (1008, 108), 0.05), credit_due((1000, 100), (1000, 100), 0.05)
+        (True, False)
     """
-    if since > CREDIT_REPEAT_S:
-        return True
-    if state == sent or since <= CREDIT_EVERY_S:
-        return False
-    if since > CREDIT_LAZY_S:
-        return True
-    room = min(sent[0] - sent[1], state[0] - state[1])
-    coming = (state[1] - sent[1]) * CREDIT_LAZY_S / since  # what the actors would send over a lazy wait
-    return room < max(CREDIT_LAZY_ROOM * max(actors, 1), 4 * coming)
+    return since > CREDIT_REPEAT_S or (state != sent and since > CREDIT_EVERY_S)
 
 
 class Learner(Role):
@@ -105,7 +91,6 @@ class Learner(Role):
                        self.cfg.dqn.updates_per_step)
         self.scores = ActorScores(self.cfg.eval, self.selector) if by == "actors" and self.trainer.network is not None else None
         limits = RolloutLimits.for_run(self.cfg, obs_shape, n_actions, max_episode_steps(self.env), unroll(self.cfg))
-        self.actor_count = limits.actors  # actor ids 0..N-1 this run takes pieces from; credit_due counts them
         self.ingest = RolloutIngest(limits, current_version=lambda: self.trainer.version)
         if self.resume:
             self._load_resume_state()
@@ -204,8 +189,7 @@ class Learner(Role):
         # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
         state = (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
         since = time.monotonic() - self.credit_at
-        actors = max(self.actor_count, len(self.received_steps))
-        if force or credit_due(self.credit_sent, state, since, actors):
+        if force or credit_due(self.credit_sent, state, since):
             self.credit_sent, self.credit_at = state, time.monotonic()
             self.credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
                                                         received=dict(self.received_steps), wall_time=time.time())))
