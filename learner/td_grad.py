@@ -143,8 +143,9 @@ def layers_of(net: nn.Module) -> Layers | None:
 
 
 class TDGradient:
-    """Writes the TD loss's gradient into the online network's ``.grad`` (the target and the loss's value are
-    ``learner.dqn.td_target`` on :meth:`next_q`, and ``chosen_td_loss`` on the chosen Q-values a call returns).
+    """Writes the TD loss's gradient into the online network's ``.grad`` (the target is
+    ``learner.dqn.td_target_array`` on ``target.forward(x')`` and, for Double DQN, ``online.forward(x')``;
+    the loss's value is ``chosen_td_loss`` on the chosen Q-values a call returns).
 
     ``q`` and ``q_target`` are the online and target networks; they must have the shape
     :func:`layers_of` supports. The gradient goes into ``grads`` (one tensor per parameter of ``q``, in
@@ -161,11 +162,6 @@ class TDGradient:
         self.params = list(q.parameters())
         self.grads = [torch.zeros_like(p) for p in self.params] if grads is None else list(grads)
         self.grad_arrays = {id(p): buf.numpy() for p, buf in zip(self.params, self.grads)}  # views, no copies
-
-    def next_q(self, next_obs, double: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Q(x', .; theta_old), and Q(x', .; theta) for Double DQN: the inputs of ``td_target``."""
-        return (torch.from_numpy(self.target.forward(next_obs)),
-                torch.from_numpy(self.online.forward(next_obs)) if double else None)
 
     def __call__(self, obs, actions, target, weights=None) -> tuple[torch.Tensor, torch.Tensor]:
         """Q(x, .; theta) of the batch and Q(x, a; theta) at its actions (``learner.dqn.chosen_td_loss``'s

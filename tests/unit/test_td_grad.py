@@ -48,7 +48,8 @@ def test_gradient_and_loss_equal_autograds(dueling, loss, double, hidden):
         p.grad = None
 
     grad = TDGradient(q, q_target, loss)
-    next_target, next_online = grad.next_q(next_obs, double)
+    next_target = torch.from_numpy(grad.target.forward(next_obs))
+    next_online = torch.from_numpy(grad.online.forward(next_obs)) if double else None
     got_target = td_target(rewards, next_target, terminated, discounts, next_online)
     torch.testing.assert_close(got_target, target)  # the hand-written forward passes give autograd's target
     got_q_values, got_chosen = grad(obs, actions, got_target)
