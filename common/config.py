@@ -397,9 +397,10 @@ class HostConfig:
 
     cores: str = option("", "pin to these CPU cores, e.g. 0-7 or 0,2,4-6 (checked against the cores this "
                             "process may use). `train`: each local actor gets one core of the list, round-robin "
-                            "over all but its last core, and the learner and recorder share that last core (a "
-                            "one-core list: all share it; no local actors: learner and recorder get the whole "
-                            "list); with --actors 0, one actor per core but the last. actor, learner, record: "
+                            "over all but its last core, and the learner and recorder share that last core; with as "
+                            "many actors as cores or more, an actor on each core round-robin and the learner and "
+                            "recorder on all of them (a one-core list: all share it; no local actors: learner and "
+                            "recorder get the whole list); with --actors 0, one actor per core but the last. actor, learner, record: "
                             "this process runs on the list. Empty: no pinning")
     roles: str = option(",".join(LOCAL_ROLES), "`train`: the roles started on this host, comma-separated, from "
                                                f"{', '.join(LOCAL_ROLES)} (learner is required: the coordinator "

@@ -1,13 +1,17 @@
 """Roles on cores: which CPU cores each process of a run gets (``--cores``).
 
 `lanebus train --cores 0-7` pins each local actor to one core, round-robin over every core of the list
-but the last, and the learner and recorder to that last core, so no actor competes with them; a
-one-core list is shared by all (and says so). Per-role commands (``lanebus actor --cores 3``) pin
+but the last, and the learner and recorder to that last core, so no actor competes with them. With as
+many actors as cores or more, every core has its actors and the learner and recorder run on all of
+them, where the scheduler gives them what they use (``--cores 0-1 --actors 2``: an actor on each core;
+giving them a core of their own would put both actors on the other). A one-core list is shared by all
+(and says so). Per-role commands (``lanebus actor --cores 3``) pin
 themselves with :func:`pin`.
 
-    plan = plan_cores((0, 1, 2, 3), actors=5)
-    plan.actors   # ((0,), (1,), (2,), (0,), (1,))
+    plan = plan_cores((0, 1, 2, 3), actors=3)
+    plan.actors   # ((0,), (1,), (2,))
     plan.learner  # (3,)
+    plan_cores((0, 1), actors=2).actors   # ((0,), (1,)), the learner and recorder on (0, 1)
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ def default_actor_count(cores: tuple[int, ...]) -> int:
 
 
 def plan_cores(cores: tuple[int, ...], actors: int) -> CorePlan:
-    """Actor i on ``cores[i % (n-1)]``, learner and recorder on ``cores[-1]`` (n >= 2 cores and some actors)."""
+    """Actor i on ``cores[i % (n-1)]``, learner and recorder on ``cores[-1]`` (n >= 2 cores, fewer actors than
+    cores); with n or more actors, actor i on ``cores[i % n]`` and the learner and recorder on all n."""
     if not cores:
         raise ValueError("plan_cores needs at least one core")
     if actors == 0:
@@ -44,12 +49,14 @@ def plan_cores(cores: tuple[int, ...], actors: int) -> CorePlan:
     if len(cores) == 1:
         return CorePlan(tuple(cores for _ in range(actors)), cores, cores,
                         f"one core: {actors} actor(s), the learner and the recorder share core {cores[0]}")
+    if actors >= len(cores):
+        placed = tuple((cores[i % len(cores)],) for i in range(actors))
+        shared = f" round-robin ({actors} actors)" if actors > len(cores) else ""
+        return CorePlan(placed, cores, cores, f"an actor on each of cores {format_cores(cores)}{shared}; the "
+                        f"learner and recorder on all of them")
     service, free = cores[-1:], cores[:-1]
-    placed = tuple((free[i % len(free)],) for i in range(actors))
-    shared = f", {actors} actors round-robin on {len(free)} cores" if actors > len(free) else ""
-    return CorePlan(placed, service, service,
-                    f"actors on cores {format_cores(free[:actors])}{shared}; learner and recorder on core "
-                    f"{service[0]}")
+    return CorePlan(tuple((core,) for core in free[:actors]), service, service,
+                    f"actors on cores {format_cores(free[:actors])}; learner and recorder on core {service[0]}")
 
 
 def pin(cores: tuple[int, ...]) -> None:

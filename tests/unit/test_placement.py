@@ -36,11 +36,17 @@ def test_actors_get_a_core_each_and_the_learner_and_recorder_the_last_one():
     plan = plan_cores((0, 1, 2, 3), actors=3)
     assert plan.actors == ((0,), (1,), (2,)) and plan.learner == plan.recorder == (3,)
     assert "learner and recorder on core 3" in plan.note
-    # more actors than cores: round-robin, still off the learner's core
-    plan = plan_cores((4, 5, 6), actors=5)
-    assert plan.actors == ((4,), (5,), (4,), (5,), (4,)) and plan.learner == (6,)
-    assert "5 actors round-robin on 2 cores" in plan.note
     assert default_actor_count((4, 5, 6)) == 2 and default_actor_count((3,)) == 1
+
+
+def test_as_many_actors_as_cores_get_one_each_and_the_learner_and_recorder_share_them_all():
+    # a core of their own would leave the actors one core fewer: both actors of --cores 0-1 on one core
+    plan = plan_cores((4, 5), actors=2)
+    assert plan.actors == ((4,), (5,)) and plan.learner == plan.recorder == (4, 5)
+    assert plan.note == "an actor on each of cores 4-5; the learner and recorder on all of them"
+    plan = plan_cores((4, 5, 6), actors=5)  # more actors than cores: round-robin over all of them
+    assert plan.actors == ((4,), (5,), (6,), (4,), (5,)) and plan.learner == (4, 5, 6)
+    assert "round-robin (5 actors)" in plan.note
 
 
 def test_one_core_is_shared_and_says_so():
