@@ -396,8 +396,8 @@ class HostConfig:
     is never written to config.json nor served to other hosts."""
 
     cores: str = option("", "pin to these CPU cores, e.g. 0-7 or 0,2,4-6 (checked against the cores this "
-                            "process may use). `train`: each local actor gets one core of the list, round-robin "
-                            "over all but its last core, and the learner and recorder share that last core; with as "
+                            "process may use). `train`: each local actor gets a core of its own among all but the "
+                            "list's last core, and the learner and recorder share that last core; with as "
                             "many actors as cores or more, an actor on each core round-robin and the learner and "
                             "recorder on all of them (a one-core list: all share it; no local actors: learner and "
                             "recorder get the whole list); with --actors 0, one actor per core but the last. actor, learner, record: "

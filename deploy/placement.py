@@ -1,12 +1,11 @@
 """Roles on cores: which CPU cores each process of a run gets (``--cores``).
 
-`lanebus train --cores 0-7` pins each local actor to one core, round-robin over every core of the list
-but the last, and the learner and recorder to that last core, so no actor competes with them. With as
+`lanebus train --cores 0-7` pins each local actor to a core of its own among every core of the list but
+the last, and the learner and recorder to that last core, so no actor competes with them. With as
 many actors as cores or more, every core has its actors and the learner and recorder run on all of
 them, where the scheduler gives them what they use (``--cores 0-1 --actors 2``: an actor on each core;
 giving them a core of their own would put both actors on the other). A one-core list is shared by all
-(and says so). Per-role commands (``lanebus actor --cores 3``) pin
-themselves with :func:`pin`.
+(and says so). Per-role commands (``lanebus actor --cores 3``) pin themselves with :func:`pin`.
 
     plan = plan_cores((0, 1, 2, 3), actors=3)
     plan.actors   # ((0,), (1,), (2,))
