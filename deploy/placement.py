@@ -39,8 +39,8 @@ def default_actor_count(cores: tuple[int, ...]) -> int:
 
 
 def plan_cores(cores: tuple[int, ...], actors: int) -> CorePlan:
-    """Actor i on ``cores[i % (n-1)]``, learner and recorder on ``cores[-1]`` (n >= 2 cores, fewer actors than
-    cores); with n or more actors, actor i on ``cores[i % n]`` and the learner and recorder on all n."""
+    """Actor i on ``cores[i]``, learner and recorder on ``cores[-1]`` (n >= 2 cores, fewer actors than cores);
+    with n or more actors, actor i on ``cores[i % n]`` and the learner and recorder on all n."""
     if not cores:
         raise ValueError("plan_cores needs at least one core")
     if actors == 0:
