@@ -3,7 +3,7 @@
 A real `lanebus train` run; then, from its archive, every scoring asked for and the last weights are
 scored with the learner's own scoring function on the same weights and seeds: an actor's episodes have
 exactly those returns, and the checkpoint (written at the budget, when the learner plays a request still
-open itself) holds the first of the best-scoring weights.
+open itself) holds the last of the best-scoring weights (of equal scores, the later).
 """
 
 import json
@@ -78,9 +78,10 @@ def test_actors_play_the_selection_episodes_and_their_scores_are_the_learners(tm
     print(f"scorings {[(w.learner_updates, round(s, 3)) for w, s in zip(candidates, scores)]}, best "
           f"{learner['select/best_score']:.3f} after {header['selected_updates']} of {learner['learner/updates']} "
           f"updates, {closed:.0f} open request finished by the learner, {learner['select/late']:.0f} late pieces")
-    # the checkpoint holds the first of the best-scoring weights, and the summary agrees with it
+    # the checkpoint holds the last of the best-scoring weights (a tie goes to the later weights: the
+    # learner is offered them in this order), and the summary agrees with it
     assert learner["select/best_score"] == pytest.approx(best, abs=1e-9)
-    kept = next(w for w, s in zip(candidates, scores) if s == pytest.approx(best, abs=1e-9))
+    kept = [w for w, s in zip(candidates, scores) if s == pytest.approx(best, abs=1e-9)][-1]
     assert header["selected_updates"] == kept.learner_updates == learner["select/best_updates"]
     expected = {t.name: wire.to_numpy(t.array) for t in kept.tensors}
     assert set(state) == set(expected)

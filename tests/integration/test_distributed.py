@@ -67,7 +67,7 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
                 actor_final[v.id] = dict(v.values)
         elif m.type_name == "Control":
             c = wire.decode("Control", m.data)
-            controls.append((c.command, c.role))
+            controls.append((c.wall_time, c.command, c.role))
 
     assert sorted(actor_final) == [0, 1], "each actor's last metrics message is archived"
     for a in (0, 1):
@@ -83,8 +83,11 @@ def test_two_actors_learner_and_recorder_lose_nothing(tmp_path, endpoint):
     assert learner["bus/dropped/undecodable"] == 1 and learner["bus/dropped/bad_rollout"] == 1
     assert weights_in_archive == learner["learner/weights_published"] >= 2
     assert learner["learner/env_steps"] >= cfg.steps and learner["learner/updates"] > 0
-    # the learner's FINISHED, then the launcher's STOP for the actors, then for every role
-    assert controls == [(wire.Control.FINISHED, ""), (wire.Control.STOP, "actor"), (wire.Control.STOP, "")]
+    # the learner's FINISHED, then the launcher's STOP for the actors, then for every role, by the publishers'
+    # own stamps: Zenoh keeps each publisher's order, not the order across them, so the launcher's STOP can
+    # reach the recorder before the FINISHED it answers (a CI run archived them so)
+    assert [(cmd, role) for _, cmd, role in sorted(controls)] == [
+        (wire.Control.FINISHED, ""), (wire.Control.STOP, "actor"), (wire.Control.STOP, "")]
     assert '"steps": 3000' in read_metadata(archive)["config"]["json"]
     assert Path(summary["checkpoint"]).is_file()
     # an env without a "stay" action gets random and one constant policy per action as references
