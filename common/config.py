@@ -84,7 +84,8 @@ class EnvConfig:
         bands = self.traffic_speeds
         if len(bands) == 0 or len(bands) % 3 or any(w <= 0 or lo > hi or lo <= 0
                                                     for w, lo, hi in zip(bands[::3], bands[1::3], bands[2::3])):
-            raise ConfigError(f"env.traffic_speeds={list(bands)} must be (weight, low, high) triples with "
+            raise ConfigError(f"--env.traffic-speeds {' '.join(f'{b:g}' for b in bands)} (env.traffic_speeds): must be "
+                              "(weight, low, high) triples with "
                               "weight > 0 and 0 < low <= high")
         check_ranges(self, "env.")
         if self.mask_no_ops and (self.id != LANE_SWITCH_ID or self.variant == "stock"):
@@ -97,7 +98,7 @@ class EnvConfig:
 
 @dataclass(frozen=True)
 class DQNConfig:
-    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the Q-network MLP")
+    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the Q-network MLP", at_least=1)
     lr: float = option(5e-4, "Adam learning rate", above=0)
     lr_end_fraction: float = option(1.0, "the learning rate decays linearly to lr*this at the end of the budget "
                                          "(1: constant)", at_least=0, at_most=1)
@@ -161,7 +162,7 @@ class OnPolicyConfig:
 
 @dataclass(frozen=True)
 class ReinforceConfig:
-    hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP")
+    hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP", at_least=1)
     lr: float = option(1e-3, "Adam learning rate of the policy", above=0)
     value_lr: float = option(1e-3, "Adam learning rate of the value baseline", above=0)
     gamma: float = option(0.9, "discount factor of the return-to-go (lane switching: 40-step episodes)", at_least=0, at_most=1)
@@ -180,7 +181,7 @@ class ReinforceConfig:
 @dataclass(frozen=True)
 class PPOConfig:
     # highway-env's published PPO recipe: MLP 256-256, lr 5e-4, gamma 0.8, batch 64, 10 epochs
-    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the policy and value MLPs")
+    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the policy and value MLPs", at_least=1)
     lr: float = option(5e-4, "Adam learning rate (policy and value)", above=0)
     gamma: float = option(0.8, "discount factor (lane switching: 40-step episodes)", at_least=0, at_most=1)
     gae_lambda: float = option(0.95, "GAE lambda", at_least=0, at_most=1)
@@ -208,7 +209,7 @@ class PPOConfig:
 class SearchConfig:
     """Gradient-free policy search: hill-climbing and evolution strategies."""
 
-    hidden: tuple[int, ...] = option((16,), "hidden layer sizes of the policy MLP")
+    hidden: tuple[int, ...] = option((16,), "hidden layer sizes of the policy MLP", at_least=1)
     sigma: float = option(0.1, "perturbation scale: candidates are theta +- sigma * eps", above=0)
     lr: float = option(0.05, "ES step size alpha: theta += alpha/(n*sigma) * sum_k w_k eps_k", above=0)
     population: int = option(16, "perturbations per generation (ES: each evaluated at +eps and -eps)", at_least=1)

@@ -68,6 +68,11 @@ def check_ranges(config, where: str = "") -> None:
         elif f.metadata.get("range") and isinstance(value, (int, float)) and not isinstance(value, bool):
             if not _in_range(value, f.metadata):
                 raise ConfigError(f"{flag_name(path)} {value!r} is out of range: it must be {f.metadata['range']}")
+        elif f.metadata.get("range") and isinstance(value, tuple):  # a list of numbers: the range is each one's
+            for item in value:
+                if not _in_range(item, f.metadata):
+                    raise ConfigError(f"{flag_name(path)} {' '.join(map(str, value))}: {item!r} is out of range: "
+                                      f"each must be {f.metadata['range']}")
 
 
 def _hints(cls) -> dict[str, Any]:
@@ -92,7 +97,9 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     if origin is tuple:
         (item, *_rest) = typing.get_args(hint)
         if isinstance(value, str):
-            value = [v for v in value.replace(",", " ").split() if v]
+            value = [value]
+        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):  # "256,256" or 256 256
+            value = [v for part in value for v in part.replace(",", " ").split()]
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         return tuple(_coerce(v, item, where) for v in value)
@@ -114,7 +121,11 @@ def from_dict(cls, data: dict[str, Any], where: str = ""):
         if is_dataclass(hint):
             kwargs[name] = from_dict(hint, value, path + ".")
             continue
-        value = _coerce(value, hint, path)
+        try:
+            value = _coerce(value, hint, path)
+        except ConfigError as exc:  # name the flag (as range errors do), and the range where there is one
+            rng = f"; it must be {f.metadata['range']}" if f.metadata.get("range") else ""
+            raise ConfigError(f"{flag_name(path)}{str(exc)[len(path):]}{rng}") from None
         choices = f.metadata.get("choices")
         if choices and value not in choices:
             raise ConfigError(f"{path}={value!r} is not valid; choose one of {list(choices)}")

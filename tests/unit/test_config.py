@@ -38,3 +38,20 @@ def test_help_explains_every_option(capsys):
                  "--dqn.target-update-interval", "--bus.connect", "--config"):
         assert flag in out
     assert "(default: " in out
+
+
+def test_a_value_of_the_wrong_type_names_its_flag_and_range():
+    with pytest.raises(ConfigError, match=r"^--dqn\.lr: expected float, got 'abc'; it must be > 0$"):
+        resolve_config(build_parser().parse_args(["train", "--dqn.lr", "abc"]))
+    with pytest.raises(ConfigError, match=r"^--env\.cars: expected an integer, got 1\.5; it must be >= 1$"):
+        from_dict(RunConfig, {"env": {"cars": 1.5}})
+
+
+def test_every_hidden_layer_size_must_be_positive_and_commas_separate_them_too():
+    for algo, flag in (("dqn", "--dqn.hidden"), ("ppo", "--ppo.hidden")):
+        with pytest.raises(ConfigError, match=rf"^{flag} 64 0: 0 is out of range: each must be >= 1$"):
+            resolve_config(build_parser().parse_args(["train", "--algo", algo, flag, "64", "0"]))
+    with pytest.raises(ConfigError, match="each must be >= 1"):
+        from_dict(RunConfig, {"reinforce": {"hidden": [-3]}})  # a TOML file is checked the same way
+    cfg = resolve_config(build_parser().parse_args(["train", "--dqn.hidden", "128,64"]))
+    assert cfg.dqn.hidden == (128, 64)
