@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import tomllib
 import typing
 from dataclasses import fields, is_dataclass
@@ -79,7 +80,9 @@ def _hints(cls) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
-def _coerce(value: Any, hint: Any, where: str) -> Any:
+def _coerce(value: Any, hint: Any, where: str, allow_inf: bool = False) -> Any:
+    """``value`` as ``hint`` (ConfigError saying what was expected); NaN is never a float option's value, and
+    inf only where ``allow_inf`` (an option whose default is inf, such as replay's --end)."""
     origin = typing.get_origin(hint)
     if hint is bool:
         if isinstance(value, bool):
@@ -88,12 +91,17 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
             return value.lower() in ("true", "1", "yes")
         raise ConfigError(f"{where}: expected true or false, got {value!r}")
     if hint in (int, float, str):
+        if hint is not str and isinstance(value, bool):  # TOML's `steps = true` would read as 1
+            raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}")
         if hint is int and isinstance(value, float) and not value.is_integer():
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         try:
-            return hint(value)
-        except (TypeError, ValueError):
+            out = hint(value)
+        except (TypeError, ValueError, OverflowError):
             raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}") from None
+        if hint is float and not math.isfinite(out) and not (allow_inf and math.isinf(out)):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return out
     if origin is tuple:
         (item, *_rest) = typing.get_args(hint)
         if isinstance(value, str):
@@ -122,7 +130,7 @@ def from_dict(cls, data: dict[str, Any], where: str = ""):
             kwargs[name] = from_dict(hint, value, path + ".")
             continue
         try:
-            value = _coerce(value, hint, path)
+            value = _coerce(value, hint, path, allow_inf=isinstance(f.default, float) and math.isinf(f.default))
         except ConfigError as exc:  # name the flag (as range errors do), and the range where there is one
             rng = f"; it must be {f.metadata['range']}" if f.metadata.get("range") else ""
             raise ConfigError(f"{flag_name(path)}{str(exc)[len(path):]}{rng}") from None

@@ -1,7 +1,7 @@
 import pytest
 
 from common.config import RunConfig
-from common.options import ConfigError, from_dict
+from common.options import ConfigError, from_dict, overrides_from_args
 from deploy.cli import build_parser, resolve_config
 
 
@@ -55,3 +55,22 @@ def test_every_hidden_layer_size_must_be_positive_and_commas_separate_them_too()
         from_dict(RunConfig, {"reinforce": {"hidden": [-3]}})  # a TOML file is checked the same way
     cfg = resolve_config(build_parser().parse_args(["train", "--dqn.hidden", "128,64"]))
     assert cfg.dqn.hidden == (128, 64)
+
+
+def test_inf_nan_and_booleans_are_no_numbers():
+    for flag in ("--dqn.lr", "--record.split-s", "--dqn.max-grad-norm"):
+        for bad in ("inf", "nan", "-inf"):
+            with pytest.raises(ConfigError, match=rf"^{flag}: expected a finite number, got '{bad}'"):
+                resolve_config(build_parser().parse_args(["train", f"{flag}={bad}"]))
+    with pytest.raises(ConfigError, match=r"^--env\.traffic-speeds: expected a finite number, got 'nan'"):
+        resolve_config(build_parser().parse_args(["train", "--env.traffic-speeds", "1", "20", "nan"]))
+    with pytest.raises(ConfigError, match=r"^--steps: expected int, got True"):
+        from_dict(RunConfig, {"steps": True})  # TOML's `steps = true`
+    with pytest.raises(ConfigError, match=r"^--dqn\.lr: expected float, got False"):
+        from_dict(RunConfig, {"dqn": {"lr": False}})
+    # inf stays valid where it is the default: replay's --end (inf: at the archive's last message)
+    from deploy.replay import ReplayConfig
+    args = build_parser().parse_args(["replay", "a.mcap", "--end", "inf"])
+    assert from_dict(ReplayConfig, overrides_from_args(args)).end == float("inf")
+    with pytest.raises(ConfigError, match=r"^--end: expected a finite number, got 'nan'"):
+        from_dict(ReplayConfig, {"end": "nan"})
