@@ -106,6 +106,25 @@ def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
     return greedy_policy(cfg, load_checkpoint(path)[0], env)
 
 
+def check_checkpoint_fits(cfg: RunConfig, path: str | Path, env) -> None:
+    """ValueError, before any episode is played, if the network in ``path`` is not the one ``cfg`` builds for
+    ``env`` (another env's observations or actions, other hidden sizes or another algo's network)."""
+    state, header = load_checkpoint(path)
+    obs_shape, n_actions = env_spec(env)
+    expected = behaviour_policy(cfg, obs_shape, n_actions, greedy=True).net.state_dict()
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    want = {k: tuple(v.shape) for k, v in expected.items()}
+    if got != want:
+        trained, algo = header.get("config", {}), header.get("algo", "?")
+        name = next((k for k in sorted(set(got) | set(want)) if got.get(k) != want.get(k)))
+        raise ValueError(
+            f"checkpoint {str(path)!r} holds a {algo} network trained on {trained.get('env', {}).get('id', '?')} "
+            f"(hidden sizes {trained.get(algo, {}).get('hidden', '?')}) that does not fit {cfg.algo} on {cfg.env.id} "
+            f"(observations {obs_shape}, {n_actions} actions): tensor {name!r} is {got.get(name, 'missing')} in the "
+            f"file, {want.get(name, 'not there')} here. Evaluate it without --env, --algo or hidden-size flags: "
+            f"its own config comes from its header")
+
+
 def reference_specs(env) -> list[tuple[str, tuple]]:
     """(name, spec) of each reference policy for ``env``; specs are plain tuples a worker rebuilds."""
     indexes = getattr(getattr(env.unwrapped, "action_type", None), "actions_indexes", None)
@@ -195,6 +214,8 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     processes = processes or min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
     env = make_env(cfg.env)
     refs = reference_specs(env)
+    if checkpoint:
+        check_checkpoint_fits(cfg, checkpoint, env)
     env.close()
     seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
     cache_path = _reference_cache_path(cfg, seeds, [n for n, _ in refs])

@@ -29,7 +29,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from common import keys
 from common.wire import MESSAGE_TYPES
 
-__all__ = ["RAW_ENCODING", "ArchiveError", "ArchiveWriter", "check_archive", "channel_counts", "finished_cleanly", "recover", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
+__all__ = ["RAW_ENCODING", "ArchiveError", "ArchiveWriter", "check_archive", "check_magic", "channel_counts", "finished_cleanly", "recover", "ArchivedMessage", "ArchiveSummary", "read_messages", "read_metadata",
            "summarize", "COMPRESSIONS"]
 
 RAW_ENCODING = "application/octet-stream"  # channels of payloads that did not decode: bytes as they came
@@ -172,7 +172,7 @@ def _records(path: str | Path, strict: bool = False, chunks: bool = False) -> It
     off inside a record (a truncated copy) or holds one that does not parse; an end between records is
     still an unfinished file, not an error."""
     if strict:
-        _check_magic(path)
+        check_magic(path)
     size = Path(path).stat().st_size
     with open(path, "rb") as f:
         reader = StreamReader(f, emit_chunks=True, validate_crcs=strict, record_size_limit=None)
@@ -223,7 +223,8 @@ class ArchiveError(ValueError):
     """A file that is not an MCAP archive at all, or is cut off or corrupt; the message says what was found."""
 
 
-def _check_magic(path: str | Path) -> None:
+def check_magic(path: str | Path) -> None:
+    """ArchiveError, one line, unless ``path`` starts as an MCAP file does."""
     with open(path, "rb") as f:
         head = f.read(len(MCAP_MAGIC))
     if head != MCAP_MAGIC:
@@ -258,7 +259,7 @@ def channel_counts(path: str | Path) -> dict[str, int] | None:
 def finished_cleanly(path: str | Path) -> bool:
     """Whether the writer finished the file: a footer and the closing magic are there (read from the file's
     end, where a finished MCAP file keeps them, so a big archive is not read through)."""
-    _check_magic(path)
+    check_magic(path)
     with open(path, "rb") as f:
         f.seek(0, 2)
         if f.tell() < 2 * len(MCAP_MAGIC) + FOOTER_SIZE:
@@ -277,7 +278,7 @@ def recover(broken: str | Path, fixed: str | Path) -> tuple[int, int]:
     """Rewrite every complete message of an unfinished (or any) archive into a finished one, with the same
     channels, schemas, metadata and times; returns (messages kept, bytes of the broken file after the last
     complete record are not counted). ArchiveError if ``broken`` is not an MCAP file."""
-    _check_magic(broken)
+    check_magic(broken)
     if Path(fixed).resolve() == Path(broken).resolve():
         raise ArchiveError("recover writes a new file: give FIXED a different path")
     kept = 0

@@ -19,7 +19,7 @@ import numpy as np
 
 from common.config import LANE_SWITCH_ID, EnvConfig
 
-__all__ = ["LANE_SWITCH_ID", "make_env", "env_spec", "stay_action", "action_mask", "crashed"]
+__all__ = ["LANE_SWITCH_ID", "make_env", "check_env_id", "env_spec", "stay_action", "action_mask", "crashed"]
 
 
 
@@ -41,16 +41,21 @@ if LANE_SWITCH_ID not in gym.registry:
     gym.register(id=LANE_SWITCH_ID, entry_point="common.envs:_make_lane_switch")
 
 
+def check_env_id(env_id: str) -> None:
+    """ValueError naming ``env_id`` (and the registered ids that look like it) if gymnasium does not know it."""
+    if env_id not in gym.registry:
+        close = [k for k in gym.registry if env_id.lower().split("-")[0] in k.lower()][:5]
+        raise ValueError(f"--env {env_id!r} is not registered with gymnasium"
+                         + (f"; did you mean one of {close}?" if close else ""))
+
+
 def make_env(cfg: EnvConfig, seed: int | None = None, render_mode=None) -> gym.Env:
     """The env a config names, reset once with ``seed``; ValueError naming the id if unknown."""
     if cfg.id == LANE_SWITCH_ID:
         options = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "id"}
         env = gym.make(cfg.id, render_mode=render_mode, **options)
     else:
-        if cfg.id not in gym.registry:
-            close = [k for k in gym.registry if cfg.id.lower().split("-")[0] in k.lower()][:5]
-            raise ValueError(f"env id {cfg.id!r} is not registered with gymnasium"
-                             + (f"; did you mean one of {close}?" if close else ""))
+        check_env_id(cfg.id)
         env = gym.make(cfg.id, render_mode=render_mode)
     if not isinstance(env.action_space, gym.spaces.Discrete):
         raise ValueError(f"env {cfg.id!r} has action space {env.action_space}; lanebus needs Discrete actions")

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-__all__ = ["RunFolder", "ARCHIVE_NAME", "ARCHIVE_INDEX_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "RESUME_NAME", "RECORDER_SUMMARY_NAME",
+__all__ = ["RunFolder", "RunFolderError", "ARCHIVE_NAME", "ARCHIVE_INDEX_NAME", "CHECKPOINT_NAME", "CONFIG_NAME", "LEARNER_SUMMARY_NAME", "RESUME_NAME", "RECORDER_SUMMARY_NAME",
            "SUMMARY_NAME"]
 
 ARCHIVE_NAME = "archive.mcap"
@@ -33,6 +33,10 @@ CONFIG_NAME = "config.json"
 LEARNER_SUMMARY_NAME = "learner_summary.json"
 SUMMARY_NAME = "summary.json"
 RECORDER_SUMMARY_NAME = "recorder_summary.json"
+
+
+class RunFolderError(ValueError):
+    """A run folder that cannot be made where ``--out`` says; the message names the path and why."""
 
 
 class RunFolder:
@@ -49,7 +53,11 @@ class RunFolder:
         while path.exists():
             n += 1
             path = Path(f"{base}-{n}")
-        (path / "logs").mkdir(parents=True)
+        try:
+            (path / "logs").mkdir(parents=True)
+        except OSError as exc:
+            raise RunFolderError(f"--out {str(out)!r}: cannot make the run folder {str(path)!r} there "
+                                 f"({exc.strerror or exc})") from None
         return cls(path)
 
     archive = property(lambda self: self.root / ARCHIVE_NAME)

@@ -52,8 +52,13 @@ def save_checkpoint(path: str | Path, state_dict: dict[str, torch.Tensor], meta:
 
 
 def load_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], dict]:
-    from safetensors import safe_open
+    """The tensors and lanebus's header of a safetensors checkpoint; ValueError, one line, for a file that is
+    not one (FileNotFoundError for none)."""
+    from safetensors import SafetensorError, safe_open
 
-    with safe_open(str(path), framework="pt") as f:
-        meta = json.loads((f.metadata() or {}).get("lanebus", "{}"))
-    return load_file(str(path)), meta
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = json.loads((f.metadata() or {}).get("lanebus", "{}"))
+        return load_file(str(path)), meta
+    except SafetensorError as exc:
+        raise ValueError(f"{str(path)!r} is not a safetensors checkpoint ({exc})") from None

@@ -358,6 +358,12 @@ def main(argv: list[str] | None = None) -> int:
         cfg = resolve_config(args) if args.role != "replay" else _replay_config(args)
         if args.role in JOINING_ROLES:
             refuse_read_only_session(args.role, cfg.bus)
+        if args.role in ("train", "collect", "eval", "learn"):  # named here, before a process or folder is made
+            from common import keys
+            from common.envs import check_env_id
+
+            check_env_id(cfg.env.id)
+            keys.validate_run_name(cfg.run)
         if args.role in ("train", "collect"):
             from common.config import check_actor_count
 
@@ -374,6 +380,15 @@ def main(argv: list[str] | None = None) -> int:
                     env.close()
         if args.role == "eval" and args.video and not args.video.lower().endswith(".gif"):
             raise ValueError(f"--video {args.video!r}: the file name must end in .gif")
+        if args.role == "eval":  # another env's or shape's network is named before any episode is played
+            from actors.evaluate import check_checkpoint_fits
+            from common.envs import make_env
+
+            env = make_env(cfg.env)
+            try:
+                check_checkpoint_fits(cfg, args.checkpoint, env)
+            finally:
+                env.close()
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         parser.exit(2, f"lanebus: error: {exc}\n")
     except JoinFailed as exc:
@@ -439,9 +454,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:
         from common.archive import ArchiveError
         from common.bus import BusError
+        from common.run_folder import RunFolderError
         from deploy.launcher import RunFailed
 
-        if isinstance(exc, (ArchiveError, BusError, RunFailed, TimeoutError)):
+        if isinstance(exc, (ArchiveError, BusError, RunFailed, RunFolderError, TimeoutError)):
             print(f"lanebus {args.role}: error: {exc}", file=sys.stderr)
             return 1
         raise

@@ -9,25 +9,36 @@ import json
 from pathlib import Path
 
 from actors.evaluate import evaluate_run, format_eval
-from common.archive import read_metadata
+from common.archive import check_magic, read_metadata
 from common.archive_index import archive_pieces
 from common.config import RunConfig
 from common.run_folder import RunFolder
 from learner.offline import learn_offline
 
-__all__ = ["archived_config", "run_learn"]
+__all__ = ["archived_config", "check_sources", "run_learn"]
 
 
 def archived_config(source: str | Path) -> dict:
     """The run config the recorder stored in the first piece of ``source`` ({} if it holds none)."""
-    pieces = [p for p in archive_pieces(source) if p.state != "missing"]
-    if not pieces:
-        raise FileNotFoundError(f"--from {source}: no archive there (a run folder, an archive index or an .mcap file)")
-    text = read_metadata(pieces[0].path).get("config", {}).get("json")
+    check_sources([str(source)])
+    first = next(p for p in archive_pieces(source) if p.state != "missing")
+    text = read_metadata(first.path).get("config", {}).get("json")
     return json.loads(text) if text else {}
 
 
+def check_sources(sources: list[str]) -> None:
+    """FileNotFoundError or ArchiveError naming the first source that holds no archive, or a piece that is not
+    MCAP, before a run folder is made for nothing."""
+    for source in sources:
+        pieces = [p for p in archive_pieces(source) if p.state != "missing"]
+        if not pieces:
+            raise FileNotFoundError(f"--from {source}: no archive there (a run folder, an archive index or an .mcap file)")
+        for piece in pieces:
+            check_magic(piece.path)
+
+
 def run_learn(cfg: RunConfig, sources: list[str], quiet: bool = False) -> dict:
+    check_sources(sources)
     folder = RunFolder.create(cfg.out, cfg.run)
     summary = {"run_dir": str(folder.root), "learner": learn_offline(cfg, sources, folder.root, progress=not quiet)}
     results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
