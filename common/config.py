@@ -11,6 +11,7 @@ folder and into the MCAP archive's metadata, and every role process reads it.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 
 from common.algorithms import ALGORITHMS, algo_help, algorithm
@@ -26,6 +27,7 @@ LANE_SWITCH_ID = "lanebus/LaneSwitch-v0"
 DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
+_ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+-]*/\S+$")  # Zenoh's <protocol>/<address>[?<metadata>][#<config>]
 
 
 @dataclass(frozen=True)
@@ -237,6 +239,13 @@ class BusConfig:
                                  "already at --bus.connect (`lanebus router`, or any Zenoh router; its config "
                                  "decides auth); 'auto': external when --bus.connect is given and --bus.listen "
                                  "is not, else embed", choices=("auto", "embed", "external"))
+
+    def __post_init__(self):
+        for name in ("connect", "listen"):
+            value = getattr(self, name)
+            if not _ENDPOINT.match(value):
+                raise ConfigError(f"--bus.{name} {value!r} is not a Zenoh endpoint: <protocol>/<address>, "
+                                  f"e.g. {DEFAULT_ENDPOINT} or tls/host.example:7447")
 
 
 @dataclass(frozen=True)

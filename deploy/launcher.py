@@ -294,6 +294,14 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
         resumable(resume)
         if algorithm(cfg.algo).search:
             raise RunFailed(f"--resume: algo={cfg.algo!r} is gradient-free search, which cannot resume yet")
+        from learner.main import check_resume_state
+        from learner.resume import ResumeError
+
+        try:  # before the folder is touched: a flag that changes the network would leave config.json wrong
+            check_resume_state(cfg, resume)
+        except ResumeError as exc:
+            raise RunFailed(f"--resume {resume}: {exc}; flags that change the env, the algo or the network cannot "
+                            "apply to a saved state (resume with the run's own settings)") from None
     role_cmd = [sys.executable, "-m", "deploy.cli"]
     watch = _Watch()
     roles: list[_Role] = []

@@ -30,10 +30,10 @@ from common.weights import save_checkpoint, to_message
 from learner.algorithm import make_trainer
 from learner.catch_up import CatchUp
 from learner.ingest import RolloutIngest
-from learner.resume import ResumeState
+from learner.resume import ResumeError, ResumeState
 from learner.selection import ActorScores, BestWeights, scored_by
 
-__all__ = ["Learner", "run_learner"]
+__all__ = ["Learner", "run_learner", "check_resume_state"]
 
 log = logging.getLogger("lanebus.learner")
 
@@ -304,6 +304,24 @@ class Learner(Role):
     def teardown(self) -> None:
         if self.env is not None:
             self.env.close()
+
+
+def check_resume_state(cfg: RunConfig, run_dir: str | Path) -> None:
+    """ResumeError, one line, if the resume state of ``run_dir`` does not load into the trainer ``cfg`` builds
+    (another env's observations or actions, other hidden sizes, another algo): `train --resume` asks this
+    before it writes anything into the run folder."""
+    env = make_env(cfg.env, seed=cfg.seed)
+    try:
+        obs_shape, n_actions = env_spec(env)
+    finally:
+        env.close()
+    try:
+        make_trainer(cfg, obs_shape, n_actions).load_state(ResumeState.load(RunFolder(Path(run_dir)).resume))
+    except ResumeError as exc:
+        lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+        raise ResumeError(" ".join(lines[:2]) + (" ..." if len(lines) > 2 else "")) from None
+    except KeyError as exc:  # a state of another trainer's kind
+        raise ResumeError(f"the resume state has no {exc} for {cfg.algo}") from None
 
 
 def run_learner(cfg: RunConfig, run_dir: str | Path, resume: bool = False) -> dict:

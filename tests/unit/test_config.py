@@ -74,3 +74,11 @@ def test_inf_nan_and_booleans_are_no_numbers():
     assert from_dict(ReplayConfig, overrides_from_args(args)).end == float("inf")
     with pytest.raises(ConfigError, match=r"^--end: expected a finite number, got 'nan'"):
         from_dict(ReplayConfig, {"end": "nan"})
+
+
+def test_an_endpoint_that_is_not_protocol_slash_address_is_named():
+    for bad in ("garbage", "tcp/", ":7450", "tcp/ 127.0.0.1:7450"):
+        with pytest.raises(ConfigError, match=r"^--bus\.listen .* is not a Zenoh endpoint: <protocol>/<address>"):
+            resolve_config(build_parser().parse_args(["train", "--bus.listen", bad]))
+    ok = resolve_config(build_parser().parse_args(["train", "--bus.connect", "tls/host.example:7447?iface=eth0"]))
+    assert ok.bus.connect == "tls/host.example:7447?iface=eth0"

@@ -60,3 +60,24 @@ def test_a_broken_resume_file_is_a_clear_error(tmp_path):
     state.save(path)
     with pytest.raises(ResumeError, match="does not fit"):
         ResumeState.load(path).load_module("q", torch.nn.Linear(3, 1))
+
+
+def test_train_resume_with_flags_that_change_the_network_is_refused_before_the_folder_is_touched(tmp_path):
+    from common.config import EnvConfig, RunConfig
+    from common.options import dumps_json
+    from deploy.launcher import RunFailed, train
+    from learner.algorithm import make_trainer
+
+    cfg = RunConfig(env=EnvConfig(id="CartPole-v1"), dqn=DQNConfig(hidden=(32, 32)))
+    state = ResumeState()
+    make_trainer(cfg, (4,), 2).save_state(state)
+    state.save(tmp_path / "resume.safetensors")
+    (tmp_path / "config.json").write_text(dumps_json(cfg))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    for changed, says in ((RunConfig(env=EnvConfig(id="Acrobot-v1"), dqn=cfg.dqn), "size mismatch for 1.weight"),
+                          (RunConfig(env=cfg.env, dqn=DQNConfig(hidden=(64,))), "the resume state's 'q' does not fit"),
+                          (RunConfig(env=cfg.env, algo="ppo"), "the resume state has no 'policy'")):
+        with pytest.raises(RunFailed, match=rf"^--resume {tmp_path}: .*{says}.*; flags that change the env, the algo "
+                                            r"or the network cannot apply to a saved state"):
+            train(changed, quiet=True, resume=tmp_path)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # nothing written, no piece added
