@@ -15,6 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
+from common import keys
 from common.config import BusConfig, HostConfig, RunConfig
 from common.options import ConfigError, add_arguments, from_dict, load_toml, merge, overrides_from_args
 
@@ -216,6 +217,7 @@ def join_coordinator(args: argparse.Namespace, host: HostConfig) -> None:
         return
     overrides = overrides_from_args(args)
     bus, run = from_dict(BusConfig, overrides.get("bus", {})), overrides.get("run", RunConfig().run)
+    keys.validate_run_name(run)  # named here, not as a coordinator that cannot be found
     if not args.config:
         refuse_read_only_session(args.role, bus)  # before an id is handed out to a process that cannot use it
     try:
@@ -359,7 +361,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.role in JOINING_ROLES:
             refuse_read_only_session(args.role, cfg.bus)
         if args.role in ("train", "collect", "eval", "learn"):  # named here, before a process or folder is made
-            from common import keys
             from common.envs import check_env_id
 
             check_env_id(cfg.env.id)

@@ -56,3 +56,8 @@ def test_train_names_an_unknown_env_a_bad_run_name_and_an_out_it_cannot_write_be
     with pytest.raises(RunFolderError, match=rf"^--out '{blocker}': cannot make the run folder '{blocker}/r-.*' "
                                              r"there \(Not a directory\)$"):
         RunFolder.create(blocker, "r")
+
+
+def test_a_role_started_by_hand_names_a_bad_run_name_before_looking_for_its_coordinator(capsys):
+    err = _fails(["actor", "--run", "a/b", "--bus.connect", "tcp/127.0.0.1:1"], capsys)
+    assert "run name 'a/b' must be non-empty and use only letters, digits" in err
