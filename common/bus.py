@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from collections import Counter
 from typing import Callable
@@ -108,7 +109,8 @@ def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_mem
                      "password, or a missing or untrusted certificate, is refused the same way" if bus.config_file
                 else "is `lanebus train` (or `lanebus router`) running there? a run's own router admits only "
                      "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
-        raise BusError(f"could not {where}: {exc}; {hint}") from None
+        said = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip()  # Zenoh's Rust source location: no help here
+        raise BusError(f"could not {where}: {said}; {hint}") from None
 
 
 class Bus:
