@@ -275,15 +275,15 @@ def main() -> int:
         tqdm.write(f"repeat {r} N={n} {label}: {res['steps_per_s']:.1f} env steps/s", file=sys.stderr)
     print(f"\nenv steps/s, median (min–max) of {args.repeats} repeats; {os.cpu_count()} cores; "
           f"load average at the end {os.getloadavg()[0]:.2f}\n")
-    print("| N | system | env steps/s | ÷ bare | learner/steps_per_s | whole life | cores: actors | "
+    print("| N | system | env steps/s | ÷ bare | ÷ bare, cores' share | learner/steps_per_s | whole life | cores: actors | "
           "steps per actor CPU-s | actor CPU in the main thread | actor time: env, policy, send, credit wait | "
           "cores: learner, recorder, launcher |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     table = {}
     for n in args.actors_list:
         bares = results[("bare", n)]
         bare = [x["steps_per_s"] for x in bares]
-        print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | | | "
+        print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | 1 | | | "
               f"{statistics.median(x['cores']['actor'] for x in bares):.2f} | "
               f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | "
               f"{statistics.median(_main_share(x) for x in bares):.3f} | | |")
@@ -291,20 +291,27 @@ def main() -> int:
             rs = results[(label, n)]
             rate = [x["steps_per_s"] for x in rs]
             ratios = [x["steps_per_s"] / b for x, b in zip(rs, bare)]  # each against its own repeat's bare
+            # the actors' CPU against the bare processes': the ratio at equal speed per CPU-second, which the
+            # machine's speed from one minute to the next moves least
+            shares = [x["cores"].get("actor", 0.0) / max(b["cores"]["actor"], 1e-9) for x, b in zip(rs, bares)]
             cores = {k: statistics.median(x["cores"].get(k, 0.0) for x in rs)
                      for k in ("actor", "learner", "recorder", "launcher")}
             per_cpu = statistics.median(x["steps_per_s"] / max(x["cores"].get("actor", 0.0), 1e-9) for x in rs)
             times = ", ".join(f"{statistics.median(x['actor_time'][k] for x in rs):.2f}" for k in
                               ("actor/env_s", "actor/policy_s", "actor/send_s", "actor/credit_wait_s"))
             print(f"| {n} | {label} | {_median(rate)} | {statistics.median(ratios):.2f} "
-                  f"({min(ratios):.2f}–{max(ratios):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
+                  f"({min(ratios):.2f}–{max(ratios):.2f}) | {statistics.median(shares):.2f} "
+                  f"({min(shares):.2f}–{max(shares):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
                   f"{_median([x['whole_life_steps_per_s'] for x in rs])} | "
                   f"{cores['actor']:.2f} | {per_cpu:.1f} | {statistics.median(_main_share(x) for x in rs):.3f} | "
                   f"{times} | "
                   + ", ".join(f"{cores[k]:.2f}" for k in ("learner", "recorder", "launcher")) + " |")
-            table[f"{label}/{n}"] = {"ratio_median": statistics.median(ratios), "ratios": ratios, "runs": rs,
+            table[f"{label}/{n}"] = {"ratio_median": statistics.median(ratios), "ratios": ratios,
+                                     "share_median": statistics.median(shares), "shares": shares, "runs": rs,
                                      "bare": bares}
-    print("\nsteps per actor CPU-s: env steps/s over the CPU the actor processes used (threads included); "
+    print("\n÷ bare, cores' share: the actors' cores over the bare processes' cores in the same repeat (the "
+          "ratio if the actors stepped as fast per CPU-second as the bare processes); "
+          "steps per actor CPU-s: env steps/s over the CPU the actor processes used (threads included); "
           "actor CPU in the main thread: the share of that CPU the main threads (the env loop) took, the rest "
           "being Zenoh's threads and the interpreter's; "
           "actor time: the fraction of each actor's wall time (mean over actors) in env.step and reset, "
