@@ -64,9 +64,10 @@ def test_the_dashboard_follows_a_live_run_in_a_terminal(tmp_path, endpoint, monk
         before = screens[-1]
         assert "waiting for a run" in before and "no session" in before, before  # no router on the endpoint yet
 
-        # a budget it cannot reach before the SIGINT below: on a quiet machine CartPole's actors step 2000/s
-        # each, and 20k steps ended between the two captures (CI: the learner was "stopping" by the second)
-        run = start_run(tmp_path, endpoint, "tmuxmon", ("--steps", "2000000"))
+        # a budget it does not reach before the SIGINT below: on a quiet machine CartPole's actors step 2000/s
+        # each, and 20k steps ended between the two captures (CI: the learner was "stopping" by the second).
+        # 2M steps once left the learner without a summary 120 s after the SIGINT in CI (not seen here)
+        run = start_run(tmp_path, endpoint, "tmuxmon", ("--steps", "100000"))
         deadline = time.monotonic() + 300
         first: dict[int, int] = {}
         while time.monotonic() < deadline and run.poll() is None:

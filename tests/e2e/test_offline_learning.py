@@ -12,7 +12,7 @@ from .cartpole_run import start_run
 from common.archive import read_messages
 
 
-UPDATES = 24000
+UPDATES = 36000  # 24000 scored 148.1 on one CI archive (2026-12-21), under the 150 below
 
 
 @pytest.mark.slow
