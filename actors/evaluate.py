@@ -214,8 +214,6 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     processes = processes or min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
     env = make_env(cfg.env)
     refs = reference_specs(env)
-    if checkpoint:
-        check_checkpoint_fits(cfg, checkpoint, env)
     env.close()
     seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
     cache_path = _reference_cache_path(cfg, seeds, [n for n, _ in refs])

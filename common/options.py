@@ -129,11 +129,12 @@ def from_dict(cls, data: dict[str, Any], where: str = ""):
         if is_dataclass(hint):
             kwargs[name] = from_dict(hint, value, path + ".")
             continue
-        try:
-            value = _coerce(value, hint, path, allow_inf=isinstance(f.default, float) and math.isinf(f.default))
-        except ConfigError as exc:  # name the flag (as range errors do), and the range where there is one
-            rng = f"; it must be {f.metadata['range']}" if f.metadata.get("range") else ""
-            raise ConfigError(f"{flag_name(path)}{str(exc)[len(path):]}{rng}") from None
+        try:  # named by its flag, as range errors are, with the range where there is one
+            value = _coerce(value, hint, flag_name(path),
+                            allow_inf=isinstance(f.default, float) and math.isinf(f.default))
+        except ConfigError as exc:
+            raise ConfigError(f"{exc}; it must be {f.metadata['range']}" if f.metadata.get("range") else str(exc)) \
+                from None
         choices = f.metadata.get("choices")
         if choices and value not in choices:
             raise ConfigError(f"{path}={value!r} is not valid; choose one of {list(choices)}")

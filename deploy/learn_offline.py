@@ -20,20 +20,25 @@ __all__ = ["archived_config", "check_sources", "run_learn"]
 
 def archived_config(source: str | Path) -> dict:
     """The run config the recorder stored in the first piece of ``source`` ({} if it holds none)."""
-    check_sources([str(source)])
-    first = next(p for p in archive_pieces(source) if p.state != "missing")
-    text = read_metadata(first.path).get("config", {}).get("json")
+    first = _pieces(source)[0].path
+    check_magic(first)  # its metadata is read before run_learn checks every source
+    text = read_metadata(first).get("config", {}).get("json")
     return json.loads(text) if text else {}
+
+
+def _pieces(source: str | Path) -> list:
+    """The archive pieces of ``source`` that are there; FileNotFoundError if none is."""
+    pieces = [p for p in archive_pieces(source) if p.state != "missing"]
+    if not pieces:
+        raise FileNotFoundError(f"--from {source}: no archive there (a run folder, an archive index or an .mcap file)")
+    return pieces
 
 
 def check_sources(sources: list[str]) -> None:
     """FileNotFoundError or ArchiveError naming the first source that holds no archive, or a piece that is not
     MCAP, before a run folder is made for nothing."""
     for source in sources:
-        pieces = [p for p in archive_pieces(source) if p.state != "missing"]
-        if not pieces:
-            raise FileNotFoundError(f"--from {source}: no archive there (a run folder, an archive index or an .mcap file)")
-        for piece in pieces:
+        for piece in _pieces(source):
             check_magic(piece.path)
 
 
