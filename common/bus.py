@@ -27,6 +27,7 @@ from common import keys
 from common.config import BusConfig
 from common.access import access_control
 from common.credentials import Credential, RunCredentials
+from common.observers import OBSERVER_ZIDS, observer_qos
 from common.wire import WireError, decode, encode
 
 __all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
@@ -66,7 +67,8 @@ STALL_TOLERANCE_S = 60
 
 
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
-                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False) -> zenoh.Config:
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False,
+                 zid: str | None = None) -> zenoh.Config:
     """The session's config. Without ``bus.config_file`` (which then decides everything about auth): a router
     given the run's ``credentials`` admits only their users, with their access control (common/access.py); a client
     presents ``credentials`` (a Credential) or what it finds for ``bus.connect`` (common/credentials.py).
@@ -86,6 +88,10 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
             conf.insert_json5("transport/auth/usrpwd/user", json.dumps(who.user))
             conf.insert_json5("transport/auth/usrpwd/password", json.dumps(who.password))
     conf.insert_json5("mode", json.dumps(mode))
+    if mode == "router" and not bus.config_file:  # a config file has its own (deploy/zenoh/ ships the same rule)
+        conf.insert_json5("qos/network", json.dumps(observer_qos()))
+    if zid is not None:
+        conf.insert_json5("id", json.dumps(zid))
     if not shared_memory:
         conf.insert_json5("transport/shared_memory/enabled", "false")
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -99,18 +105,27 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     return conf
 
 
-def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_memory: bool = False) -> zenoh.Session:
-    try:
-        return zenoh.open(zenoh_config(bus, mode, listen, credentials, shared_memory))
-    except zenoh.ZError as exc:
-        where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
-        hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
-                else f"is the router there, and does it take --bus.config-file {bus.config_file}? a wrong user or "
-                     "password, or a missing or untrusted certificate, is refused the same way" if bus.config_file
-                else "is `lanebus train` (or `lanebus router`) running there? a run's own router admits only "
-                     "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
-        said = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip()  # Zenoh's Rust source location: no help here
-        raise BusError(f"could not {where}: {said}; {hint}") from None
+def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_memory: bool = False,
+          observer: bool = False) -> zenoh.Session:
+    """The session; an observer's takes the first of OBSERVER_ZIDS that no other session on the router holds
+    (a router refuses a second session with a zid it knows, as it refuses one it cannot admit)."""
+    zids = OBSERVER_ZIDS if observer else (None,)
+    error: zenoh.ZError | None = None
+    for zid in zids:
+        try:
+            return zenoh.open(zenoh_config(bus, mode, listen, credentials, shared_memory, zid))
+        except zenoh.ZError as exc:
+            error = exc
+    where = f"listen on {listen}" if mode == "router" else f"reach the lanebus router at {bus.connect}"
+    hint = ("is another run using it? pass --bus.listen tcp/127.0.0.1:<port>" if mode == "router"
+            else f"is the router there, and does it take --bus.config-file {bus.config_file}? a wrong user or "
+                 "password, or a missing or untrusted certificate, is refused the same way" if bus.config_file
+            else "is `lanebus train` (or `lanebus router`) running there? a run's own router admits only "
+                 "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
+    if observer:
+        hint += f" (or {len(zids)} observers watch it already, the most one router takes)"
+    said = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(error)).strip()  # Zenoh's Rust source location: no help here
+    raise BusError(f"could not {where}: {said}; {hint}") from None
 
 
 class Bus:
@@ -118,12 +133,15 @@ class Bus:
 
     def __init__(self, bus: BusConfig, run: str, role: str, ident: int = 0, mode: str = "client",
                  listen: str | None = None, token: bool = True,
-                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False):
+                 credentials: RunCredentials | Credential | None = None, shared_memory: bool = False,
+                 observer: bool = False):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
-        self.session = _open(bus, mode, listen, credentials, shared_memory)
+        # observer: a session that only watches, which routers never let hold up a run (common/observers.py)
+        self.session = _open(bus, mode, listen, credentials, shared_memory, observer)
         self._declared: list = []
         self._token = None
+        self._closed = False
         if token:
             self.announce()
 
@@ -241,14 +259,40 @@ class Bus:
 
         self.watch_alive(keys.all_alive(self.run), on_alive)
 
-    def close(self) -> None:
+    def close(self, timeout: float | None = None) -> bool:
+        """Undeclare everything and close the session; a second call does nothing.
+
+        ``timeout``: give up waiting after that many seconds and return False, the close left running in a
+        daemon thread. A router's close can wait up to the lease (STALL_TOLERANCE_S) for each link of a
+        client that went away without closing its session (roles end with ``os._exit``), so a process that
+        must end on time (the launcher after Ctrl-C) bounds it and then ends with ``os._exit``."""
+        if self._closed:
+            return True
+        self._closed = True
+        if timeout is None:
+            self._close()
+            return True
+        closer = threading.Thread(target=self._close, name="bus-close", daemon=True)
+        closer.start()
+        closer.join(timeout)
+        if closer.is_alive():
+            log.warning("%s: the Zenoh session did not close within %.0f s; leaving it to the process's exit",
+                        self.drops.role, timeout)
+            return False
+        return True
+
+    def _close(self) -> None:
         for d in reversed(self._declared):
             try:
                 d.undeclare()
-            except zenoh.ZError:
+            except (zenoh.ZError, RuntimeError):  # RuntimeError: another thread is inside this publisher's put
                 pass
         self._declared.clear()
-        if self._token is not None:
-            self._token.undeclare()
-            self._token = None
-        self.session.close()
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+                self._token = None
+            self.session.close()
+        except zenoh.ZError as exc:  # "close operation timed out" (Zenoh's own 10 s): the OS closes the sockets
+            log.warning("%s: closing the Zenoh session: %s", self.drops.role,
+                        re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip())

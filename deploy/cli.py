@@ -465,10 +465,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _main_as_role_process() -> None:
-    """``python -m deploy.cli ROLE`` (how the launcher starts roles): the process ends when the role
-    returns, even if a thread Zenoh started for a callback is still waiting (a close cut short by
-    SIGTERM leaves some behind, and the interpreter would wait for them forever)."""
+def console_main() -> None:
+    """``lanebus ...`` and ``python -m deploy.cli ...`` (how the launcher starts roles): the process ends
+    when the command returns, even if a thread Zenoh started for a callback is still waiting (a close cut
+    short by SIGTERM leaves some behind, and the interpreter would wait for them forever) or a session's
+    close was given up on (the launcher's, deploy/launcher.py ``_close_bounded``)."""
     try:
         code = main()
     except SystemExit as exc:
@@ -485,4 +486,4 @@ def _main_as_role_process() -> None:
 
 
 if __name__ == "__main__":
-    _main_as_role_process()
+    console_main()

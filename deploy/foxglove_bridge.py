@@ -203,7 +203,7 @@ def run_bridge(cfg: FoxgloveConfig, out: Callable[[str], None] = print, stop: th
     bridge = FoxgloveBridge(cfg.port, cfg.host, name=f"lanebus {run or 'every run'}").start()
     try:
         # token=False and nothing declared but a subscriber: the bridge puts nothing into the run
-        with Bus(bus_cfg, run or "foxglove", "foxglove", token=False, credentials=credential) as bus:
+        with Bus(bus_cfg, run or "foxglove", "foxglove", token=False, credentials=credential, observer=True) as bus:
             bus.subscribe_raw(keys.everything(run) if run else keys.every_run(), bridge.on_zenoh_sample)
             out(f"lanebus foxglove: {'run ' + repr(run) if run else 'every run'} on {cfg.bus.connect} -> "
                 f"{bridge.url} (in Foxglove: Open connection, Foxglove WebSocket, {bridge.url}); Ctrl-C stops")

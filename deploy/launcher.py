@@ -427,15 +427,15 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                     out("\nlanebus: the recorder elsewhere did not finish within 60 s of STOP")
             except BaseException:
                 try:
-                    control.put(wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
-                                                         wall_time=time.time())))
-                    time.sleep(1.0)
+                    if _put_bounded(control, wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
+                                                                      wall_time=time.time()))):
+                        time.sleep(1.0)  # the roles' own way out first: they finish their files
                 finally:
-                    for r in reversed(roles):
-                        r.end()
+                    _end_all(roles)
+                    _close_bounded(bus, out)
                 raise
-            for r in roles:
-                r.end()
+            _end_all(roles)
+            _close_bounded(bus, out)
         learner_summary = json.loads(folder.learner_summary.read_text())
         recorder_summary = json.loads(folder.recorder_summary.read_text()) if "recorder" in local else None
         results = [] if collecting else evaluate_run(cfg, folder.checkpoint, progress=not quiet)
@@ -456,6 +456,43 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
     finally:
         if creds is not None:
             creds.remove()
+
+
+def _put_bounded(pub, payload: bytes, timeout: float = 2.0) -> bool:
+    """``pub.put(payload)``, waiting for it at most ``timeout`` s; False if it had not returned by then.
+
+    A put blocks while any subscriber's link is full (reliable, blocking congestion control: a stalled role's
+    link, for up to the lease), and not even a dropping put gets past a link whose queue a blocked put holds.
+    Ctrl-C's STOP must not wait on that: the roles here are ended by signal after it either way."""
+    sender = threading.Thread(target=pub.put, args=(payload,), name="stop-put", daemon=True)
+    sender.start()
+    sender.join(timeout)
+    return not sender.is_alive()
+
+
+def _end_all(roles: list[_Role], grace: float = 10.0) -> None:
+    """End every role process still running, all at once: SIGTERM to each, then SIGKILL to those still there
+    ``grace`` s later (one after another, a stuck role would hold up the next for its own grace)."""
+    running = [r for r in roles if r.proc.poll() is None]
+    for r in running:
+        r.proc.terminate()
+    deadline = time.monotonic() + grace
+    for r in running:
+        r.wait(max(deadline - time.monotonic(), 0.0))
+    for r in roles:
+        r.end(timeout=0.0)  # kills what is left, closes every log
+
+
+CLOSE_TIMEOUT_S = 10.0  # the launcher's wait for its Zenoh session (the run's router) to close, once every role ended
+
+
+def _close_bounded(bus: Bus, out) -> None:
+    """Close the launcher's session, waiting at most CLOSE_TIMEOUT_S: a router's close can wait up to the lease
+    for each link of a client that went away without closing (common/bus.py). Every role has ended by now,
+    so nothing is lost; the process then ends with ``os._exit`` (deploy/cli.py ``console_main``)."""
+    if not bus.close(timeout=CLOSE_TIMEOUT_S):
+        out(f"\nlanebus: the run's Zenoh session did not close within {CLOSE_TIMEOUT_S:.0f} s of the roles "
+            "ending; going on without it")
 
 
 def _rejected(learner: dict, others: dict[str, dict], recorder: dict) -> dict[str, dict[str, int]]:

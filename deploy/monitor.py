@@ -519,7 +519,7 @@ class MonitorFeed:
         bus_cfg, credential = wanted
         run = self.cfg.run
         # token=False and nothing declared but subscribers: the monitor puts nothing into the run
-        bus = Bus(bus_cfg, run or "monitor", "monitor", token=False, credentials=credential)
+        bus = Bus(bus_cfg, run or "monitor", "monitor", token=False, credentials=credential, observer=True)
         self.state.started = self.state.clock()
         bus.subscribe_raw(keys.everything(run) if run else keys.every_run(), self._on_sample)
         bus.watch_alive(keys.all_alive(run) if run else keys.every_run_alive(), self._on_alive)

@@ -39,6 +39,8 @@ log = logging.getLogger("lanebus.learner")
 
 CREDIT_REPEAT_S = 0.5  # a credit goes out at least this often, changed or not
 CREDIT_EVERY_S = 0.02  # a changed credit goes out at most this often
+TRAIN_CHUNK = 64  # updates per trip round the loop: pieces, credits and STOP are seen between chunks
+IDLE_WAIT_S = 0.05  # the loop's longest wait for a piece while nothing else is due (STOP is heard within it)
 
 
 def credit_due(sent: tuple[int, int], state: tuple[int, int], since: float) -> bool:
@@ -186,13 +188,31 @@ class Learner(Role):
     def publish_credit(self, force: bool = False) -> None:
         """Tell actors what the learner has and accepts: when that changed (:func:`credit_due`), and every
         CREDIT_REPEAT_S regardless, so a lost or forged credit cannot hold actors for long."""
-        # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
-        state = (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
+        state = self._credit_state()
         since = time.monotonic() - self.credit_at
         if force or credit_due(self.credit_sent, state, since):
             self.credit_sent, self.credit_at = state, time.monotonic()
             self.credit_pub.put(wire.encode(wire.Credit(insert_limit=state[0], inserted=state[1],
                                                         received=dict(self.received_steps), wall_time=time.time())))
+
+    def _credit_state(self) -> tuple[int, int]:
+        """(insert_limit, inserted) as the next credit would say them."""
+        # after the budget: nothing more is accepted, and actors idle until the launcher's STOP
+        return (max(self.env_steps, 1) if self.finished else self.trainer.insert_limit(), self.env_steps)
+
+    def _wait_s(self, busy: bool) -> float:
+        """How long the loop may wait for the next piece: not at all while updates are still due
+        (``busy``), until a changed credit may go out, else until the credit's repeat, at most IDLE_WAIT_S.
+
+        Updates fall due only as pieces come in, so between pieces the learner sleeps instead of waking
+        every few ms: on a machine whose cores the actors fill, each wake-up preempts an actor.
+        """
+        if busy:
+            return 0.0
+        since = time.monotonic() - self.credit_at
+        if self._credit_state() != self.credit_sent:
+            return max(CREDIT_EVERY_S - since, 0.0) + 0.001
+        return min(IDLE_WAIT_S, max(CREDIT_REPEAT_S - since, 0.0) + 0.001)
 
     def metrics(self) -> dict[str, float]:
         t, ingested = self.trainer, self.ingest.stats()
@@ -240,11 +260,12 @@ class Learner(Role):
                      self.selector.best_score, self.selector.best_updates, msg.actor_id)
         self.trainer.observe(msg, arrays)
 
-    def _train_step(self) -> None:
+    def _train_step(self) -> bool:
+        """Credit, a chunk of the updates due, weights and credit out; True if more updates may be due."""
         t = self.trainer
         self.publish_credit()  # before a possibly long update: actors must not run on an old credit
         version = t.version
-        t.train(max_updates=64)
+        done = t.train(max_updates=TRAIN_CHUNK)
         if t.version != version:  # weights before credit, so released actors act with them
             self.publish_weights(self.scores.request(t.updates, t.version, t.state_dict(), list(self.actor_epochs))
                                  if self.scores is not None else None)
@@ -253,6 +274,7 @@ class Learner(Role):
             log.info("new best greedy score %.2f after %d updates", self.selector.best_score, t.updates)
         if self.env_steps >= self.cfg.steps:
             self._reach_budget()
+        return done >= TRAIN_CHUNK
 
     def _reach_budget(self) -> None:
         """Final weights out, the checkpoint (the best-scoring weights if selection is on), FINISHED."""
@@ -283,16 +305,19 @@ class Learner(Role):
         self.publish_weights()
         self.publish_credit(force=True)
         self.save_resume_state()
+        wait = 0.0
         while not self.stop.is_set():
-            for msg, arrays in self.ingest.drain(timeout=0.005):
+            for msg, arrays in self.ingest.drain(timeout=wait):
                 self._take(msg, arrays)
+            busy = False
             if not self.finished:
-                self._train_step()
+                busy = self._train_step()
             if self.finished:
                 self.publish_credit()  # the repeats go on: actors learn of the end from FINISHED
             elif self.cfg.resume_every > 0 and time.monotonic() - self.saved_at > self.cfg.resume_every:
                 self.save_resume_state()
             self.tick()
+            wait = self._wait_s(busy)
 
     def finish(self) -> dict:
         if not self.finished and self.catch_up is None:
