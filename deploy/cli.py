@@ -305,9 +305,21 @@ def _sigterm_as_interrupt() -> None:
     faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
+def _ctrl_c_interrupts() -> None:
+    """SIGINT raises KeyboardInterrupt even where it came ignored: a shell without job control starts a
+    background job (``lanebus train ... &`` in a script, a CI step) with SIGINT ignored, and Python then
+    installs no handler of its own, so ``kill -INT`` did nothing (a run given SIGINT that way trained on)."""
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread (main() called from a thread): leave the process's handlers alone
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _ctrl_c_interrupts()
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         if args.role == "monitor":  # parses its own options (exit code 2 for a bad one) and handles Ctrl-C

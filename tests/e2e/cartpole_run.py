@@ -10,14 +10,14 @@ from pathlib import Path
 STEPS = 20000  # the run's env-step budget
 
 
-def start_run(tmp_path, endpoint, run: str, extra: tuple[str, ...] = ()) -> subprocess.Popen:
+def start_run(tmp_path, endpoint, run: str, extra: tuple[str, ...] = (), preexec_fn=None) -> subprocess.Popen:
     """`lanebus train` on CartPole, 20k steps, 2 actors, a small network, 2 evaluation episodes (``extra``:
-    more flags)."""
+    more flags; ``preexec_fn``: run in the child before it starts, e.g. to start it as a shell's background job)."""
     return subprocess.Popen(
         [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", str(STEPS), "--actors", "2",
          "--dqn.hidden", "32", "32", "--eval.episodes", "2", "--eval.select-every", "0", "--run", run,
          "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
 
 
 def role_pid(run_root, role: str, ident: int | None = None, timeout: float = 120.0) -> int | None:
