@@ -11,7 +11,8 @@ and the curve of episode return against the run's env steps. It does no I/O and 
 key, or does not agree with its key is counted by kind (``dropped``) and never used.
 
 :class:`MonitorFeed` is the monitor's only contact with the bus: a Zenoh session that declares no liveliness
-token, no publisher and no queryable, presenting the run's read-only monitor user (or nothing), with one
+token, no publisher and no queryable, under an observer's Zenoh id (common/observers.py: a monitor that falls
+behind loses its own copies and never holds up the run), presenting the run's read-only monitor user (or nothing), with one
 subscriber on ``lanebus/*/**`` and one liveliness subscriber on ``lanebus/*/alive/**`` (one run's, with
 ``--run``). A replay (``lanebus replay``) publishes archived bytes on the same keys, so the monitor shows it as
 it showed the live run, minus the liveliness tokens, which are not archived.
