@@ -4,12 +4,14 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from conftest import credentials_of_a_dead_launcher
 
 from common import keys, wire
-from common.bus import Bus
+from common.bus import Bus, BusError
 from common.config import BusConfig
 from common.credentials import RunCredentials
+from common.observers import OBSERVER_ZIDS
 
 
 def _wait(pred, timeout=5.0):
@@ -93,3 +95,17 @@ def test_a_killed_runs_leftover_credentials_are_not_presented_to_the_next_router
     with Bus(cfg, "test", "router", 0, mode="router", listen=endpoint, token=False):
         with Bus(cfg, "test", "learner", 0) as learner:
             assert learner.session.info.routers_zid()
+
+
+def test_eight_observers_watch_one_router_and_a_ninth_is_told_why_it_cannot(router):
+    """Observers (the monitor, the Foxglove bridge) take the reserved Zenoh ids of common/observers.py, one each."""
+    observers = [Bus(router, "test", "monitor", i, token=False, observer=True) for i in range(len(OBSERVER_ZIDS))]
+    try:
+        assert sorted(str(b.session.zid()) for b in observers) == sorted(OBSERVER_ZIDS)
+        with pytest.raises(BusError, match=f"{len(OBSERVER_ZIDS)} observers watch it already"):
+            Bus(router, "test", "monitor", 99, token=False, observer=True)
+        observers.pop().close()  # one leaves: its id is free again
+        observers.append(Bus(router, "test", "monitor", 8, token=False, observer=True))
+    finally:
+        for b in observers:
+            b.close()
