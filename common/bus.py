@@ -30,10 +30,24 @@ from common.credentials import Credential, RunCredentials
 from common.observers import OBSERVER_ZIDS, observer_qos
 from common.wire import WireError, decode, encode
 
-__all__ = ["Bus", "BusError", "DropCounter", "zenoh_config"]
+__all__ = ["Bus", "BusError", "DropCounter", "within", "zenoh_config", "zenoh_said"]
 
 log = logging.getLogger("lanebus.bus")
 zenoh.init_log_from_env_or("error")
+
+
+def zenoh_said(exc: BaseException) -> str:
+    """A Zenoh error's message without its Rust source location ("... at zenoh/src/....rs:447."): no help here."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip()
+
+
+def within(timeout: float, fn, *args, name: str = "bounded") -> bool:
+    """Run ``fn(*args)`` in a daemon thread and wait for it at most ``timeout`` s; False if it had not returned
+    (it is left running: a Zenoh call that waits on a stalled link, which the process's exit ends)."""
+    worker = threading.Thread(target=fn, args=args, name=name, daemon=True)
+    worker.start()
+    worker.join(timeout)
+    return not worker.is_alive()
 
 
 class BusError(RuntimeError):
@@ -124,8 +138,7 @@ def _open(bus: BusConfig, mode: str, listen: str | None, credentials, shared_mem
                  "clients with its credentials, found for the user who started it; pass --bus.connect ENDPOINT")
     if observer:
         hint += f" (or {len(zids)} observers watch it already, the most one router takes)"
-    said = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(error)).strip()  # Zenoh's Rust source location: no help here
-    raise BusError(f"could not {where}: {said}; {hint}") from None
+    raise BusError(f"could not {where}: {zenoh_said(error)}; {hint}") from None
 
 
 class Bus:
@@ -272,10 +285,7 @@ class Bus:
         if timeout is None:
             self._close()
             return True
-        closer = threading.Thread(target=self._close, name="bus-close", daemon=True)
-        closer.start()
-        closer.join(timeout)
-        if closer.is_alive():
+        if not within(timeout, self._close, name="bus-close"):
             log.warning("%s: the Zenoh session did not close within %.0f s; leaving it to the process's exit",
                         self.drops.role, timeout)
             return False
@@ -294,5 +304,4 @@ class Bus:
                 self._token = None
             self.session.close()
         except zenoh.ZError as exc:  # "close operation timed out" (Zenoh's own 10 s): the OS closes the sockets
-            log.warning("%s: closing the Zenoh session: %s", self.drops.role,
-                        re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip())
+            log.warning("%s: closing the Zenoh session: %s", self.drops.role, zenoh_said(exc))

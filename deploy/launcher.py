@@ -31,7 +31,7 @@ from tqdm import tqdm
 from actors.evaluate import evaluate_run, format_eval
 from common import keys, wire
 from common.algorithms import algorithm
-from common.bus import Bus
+from common.bus import Bus, within
 from common.config import DEFAULT_ENDPOINT, BusConfig, HostConfig, RunConfig, auto_actor_count, check_actor_count
 from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 from common.options import dumps_json
@@ -427,8 +427,12 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
                     out("\nlanebus: the recorder elsewhere did not finish within 60 s of STOP")
             except BaseException:
                 try:
-                    if _put_bounded(control, wire.encode(wire.Control(command=wire.Control.STOP, reason="launcher aborted",
-                                                                      wall_time=time.time()))):
+                    # at most 2 s: a put waits while any subscriber's link is full (a stalled role's, up to the
+                    # lease), and not even a dropping put passes a queue a blocked put holds; the roles here are
+                    # ended by signal after it either way
+                    if within(2.0, control.put, wire.encode(wire.Control(command=wire.Control.STOP,
+                                                                         reason="launcher aborted", wall_time=time.time())),
+                              name="stop-put"):
                         time.sleep(1.0)  # the roles' own way out first: they finish their files
                 finally:
                     _end_all(roles)
@@ -456,18 +460,6 @@ def train(cfg: RunConfig, quiet: bool = False, start_timeout: float = 120.0, res
     finally:
         if creds is not None:
             creds.remove()
-
-
-def _put_bounded(pub, payload: bytes, timeout: float = 2.0) -> bool:
-    """``pub.put(payload)``, waiting for it at most ``timeout`` s; False if it had not returned by then.
-
-    A put blocks while any subscriber's link is full (reliable, blocking congestion control: a stalled role's
-    link, for up to the lease), and not even a dropping put gets past a link whose queue a blocked put holds.
-    Ctrl-C's STOP must not wait on that: the roles here are ended by signal after it either way."""
-    sender = threading.Thread(target=pub.put, args=(payload,), name="stop-put", daemon=True)
-    sender.start()
-    sender.join(timeout)
-    return not sender.is_alive()
 
 
 def _end_all(roles: list[_Role], grace: float = 10.0) -> None:
