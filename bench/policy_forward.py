@@ -10,7 +10,13 @@ repeat, median (min-max) over ``--repeats``:
 
 and, for scale, one step of the default lane-switch env with a mostly-stay policy. One torch thread.
 
-    python bench/policy_forward.py                 # about 20 s
+**After an env step** (the last two columns): the same forwards again, each timed right after a step of
+the lane-switch env on that env's own observation, as an actor's loop runs them (``--env-steps`` per
+network and kind). The env step leaves the network's weights and the code of the forward out of the
+caches, so an action costs several times what it costs in a tight loop: that, not the tight-loop
+figure, is what an actor pays.
+
+    python bench/policy_forward.py                 # about 2 minutes
 """
 
 from __future__ import annotations
@@ -39,6 +45,20 @@ def per_call_us(fn, observations) -> float:
     return (time.perf_counter() - t0) / len(observations) * 1e6
 
 
+def after_env_step_us(fn, env, steps: int, rng) -> float:
+    """``fn(obs)`` timed alone, each call right after a step of ``env`` (mostly stay) on its observation."""
+    stay, n = stay_action(env), int(env.action_space.n)
+    spent = 0.0
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(stay if rng.random() < 0.9 else int(rng.integers(n)))
+        if terminated or truncated:
+            obs, _ = env.reset()
+        t0 = time.perf_counter()
+        fn(np.asarray(obs, dtype=np.float32))
+        spent += time.perf_counter() - t0
+    return spent / steps * 1e6
+
+
 def env_step_us(steps: int, seed: int) -> float:
     env = make_env(EnvConfig(), seed=seed)
     stay, n = stay_action(env), int(env.action_space.n)
@@ -56,7 +76,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--calls", type=int, default=3000, help="forwards per network and repeat (default: 3000)")
     p.add_argument("--repeats", type=int, default=5, help="alternated repeats (default: 5)")
-    p.add_argument("--env-steps", type=int, default=300, help="env steps timed for scale (default: 300)")
+    p.add_argument("--env-steps", type=int, default=300, help="env steps timed for scale, and forwards timed after "
+                   "an env step per network, kind and repeat (default: 300)")
     args = p.parse_args(argv)
     if args.calls < 1 or args.repeats < 1 or args.env_steps < 1:
         p.error("--calls, --repeats and --env-steps must be at least 1")
@@ -66,23 +87,34 @@ def main(argv=None) -> None:
             "dueling Q-network": q_network((5, 5), 3, (256, 256), dueling=True),
             "policy network": policy_network((5, 5), 3, (256, 256))}
     observations = np.random.default_rng(0).normal(size=(args.calls, 5, 5)).astype(np.float32)
-    times = {(name, kind): [] for name in nets for kind in ("torch", "numpy")}
+    kinds = ("torch", "numpy", "torch after a step", "numpy after a step")
+    times = {(name, kind): [] for name in nets for kind in kinds}
+    env, rng = make_env(EnvConfig(), seed=1), np.random.default_rng(1)
+    env.reset(seed=1)
     for _ in range(args.repeats):
         for name, net in nets.items():
             forward = OneObservation(net)
-            times[(name, "torch")].append(per_call_us(lambda o: torch_argmax(net, o), observations))
-            times[(name, "numpy")].append(per_call_us(lambda o: int(forward(o).argmax()), observations))
+            fns = {"torch": lambda o: torch_argmax(net, o), "numpy": lambda o: int(forward(o).argmax())}
+            for kind, fn in fns.items():
+                times[(name, kind)].append(per_call_us(fn, observations))
+            for kind, fn in fns.items():
+                times[(name, f"{kind} after a step")].append(after_env_step_us(fn, env, args.env_steps, rng))
+    env.close()
     step = env_step_us(args.env_steps, 0)
     print(f"us per action, median (min-max) of {args.repeats} repeats of {args.calls}; one lane-switch env step: "
           f"{step:.0f} us")
-    print("| network | torch | numpy | torch / numpy | torch, share of an env step | numpy, share |")
-    print("|---|---|---|---|---|---|")
+    print("| network | torch | numpy | torch / numpy | torch after an env step | numpy after an env step | "
+          "numpy after a step, share of the step |")
+    print("|---|---|---|---|---|---|---|")
+
+    def cell(xs):
+        return f"{statistics.median(xs):.0f} ({min(xs):.0f}-{max(xs):.0f})"
     for name in nets:
         t, n = times[(name, "torch")], times[(name, "numpy")]
         ratios = [a / b for a, b in zip(t, n)]
-        print(f"| {name} | {statistics.median(t):.0f} ({min(t):.0f}-{max(t):.0f}) | {statistics.median(n):.0f} "
-              f"({min(n):.0f}-{max(n):.0f}) | {statistics.median(ratios):.1f} | {statistics.median(t) / step:.1%} "
-              f"| {statistics.median(n) / step:.1%} |")
+        cold = times[(name, "numpy after a step")]
+        print(f"| {name} | {cell(t)} | {cell(n)} | {statistics.median(ratios):.1f} | "
+              f"{cell(times[(name, 'torch after a step')])} | {cell(cold)} | {statistics.median(cold) / step:.1%} |")
 
 
 if __name__ == "__main__":
