@@ -10,7 +10,7 @@ repeat, median (min-max) over ``--repeats``:
 
 and, for scale, one step of the default lane-switch env with a mostly-stay policy. One torch thread.
 
-**After an env step** (the last two columns): the same forwards again, each timed right after a step of
+**After an env step** (the last three columns): the same forwards again, each timed right after a step of
 the lane-switch env on that env's own observation, as an actor's loop runs them (``--env-steps`` per
 network and kind). The env step leaves the network's weights and the code of the forward out of the
 caches, so an action costs several times what it costs in a tight loop: that, not the tight-loop
