@@ -45,14 +45,21 @@ def per_call_us(fn, observations) -> float:
     return (time.perf_counter() - t0) / len(observations) * 1e6
 
 
-def after_env_step_us(fn, env, steps: int, rng) -> float:
-    """``fn(obs)`` timed alone, each call right after a step of ``env`` (mostly stay) on its observation."""
+def mostly_stay_steps(env, steps: int, rng):
+    """Step ``env`` ``steps`` times with a mostly-stay policy (stay with probability 0.9, resets included),
+    yielding each step's observation (after a reset, the new episode's first)."""
     stay, n = stay_action(env), int(env.action_space.n)
-    spent = 0.0
     for _ in range(steps):
         obs, _, terminated, truncated, _ = env.step(stay if rng.random() < 0.9 else int(rng.integers(n)))
         if terminated or truncated:
             obs, _ = env.reset()
+        yield obs
+
+
+def after_env_step_us(fn, env, steps: int, rng) -> float:
+    """``fn(obs)`` timed alone, each call right after a step of ``env`` on that step's observation."""
+    spent = 0.0
+    for obs in mostly_stay_steps(env, steps, rng):
         t0 = time.perf_counter()
         fn(np.asarray(obs, dtype=np.float32))
         spent += time.perf_counter() - t0
@@ -61,13 +68,9 @@ def after_env_step_us(fn, env, steps: int, rng) -> float:
 
 def env_step_us(steps: int, seed: int) -> float:
     env = make_env(EnvConfig(), seed=seed)
-    stay, n = stay_action(env), int(env.action_space.n)
-    rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(stay if rng.random() < 0.9 else int(rng.integers(n)))
-        if terminated or truncated:
-            env.reset()
+    for _ in mostly_stay_steps(env, steps, np.random.default_rng(seed)):
+        pass
     env.close()
     return (time.perf_counter() - t0) / steps * 1e6
 
