@@ -21,10 +21,10 @@ from __future__ import annotations
 import threading
 import time
 
-from common import wire
-from common.bus import Bus
-from common.wire import WireError
-from common.role import Role
+from lanebus.common.bus import wire
+from lanebus.common.bus.session import Bus
+from lanebus.common.bus.wire import WireError
+from lanebus.common.bus.role import Role
 
 __all__ = ["ActorRole", "fetch_weights"]
 

@@ -15,16 +15,16 @@ import math
 
 import numpy as np
 
-from actors.actor import Actor
-from actors.actor_role import ActorRole
-from actors.evaluate import policy_by_name
-from actors.main import CreditGate
-from common import keys, wire
-from common.algorithms import unroll
-from common.config import RunConfig, auto_actor_count
-from common.envs import env_spec, make_env
-from common.options import from_dict
-from common.weights import load_checkpoint
+from lanebus.actors.rollout.loop import Actor
+from lanebus.actors.actor_role import ActorRole
+from lanebus.actors.evaluation.evaluate import policy_by_name
+from lanebus.actors.rollout.role import CreditGate
+from lanebus.common.bus import keys, wire
+from lanebus.common.config.algorithms import unroll
+from lanebus.common.config import RunConfig, auto_actor_count
+from lanebus.common.envs.factory import env_spec, make_env
+from lanebus.common.config.options import from_dict
+from lanebus.common.bus.weights import load_checkpoint
 
 __all__ = ["CollectActor", "EpsilonMix"]
 

@@ -18,14 +18,15 @@ import time
 
 import numpy as np
 
-from actors.evaluate import play_episode
-from actors.policies import EnvMasked, behaviour_policy
-from actors.actor_role import ActorRole, fetch_weights
-from common import keys, perturbation, wire
-from common.algorithms import algorithm
-from common.config import RunConfig, auto_actor_count
-from common.envs import env_spec, make_env
-from common.validation import check_generation, check_weights
+from lanebus.actors.evaluation.evaluate import play_episode
+from lanebus.actors.rollout.policies import EnvMasked, behaviour_policy
+from lanebus.actors.actor_role import ActorRole, fetch_weights
+from lanebus.common.bus import keys, wire
+from lanebus.common import perturbation
+from lanebus.common.config.algorithms import algorithm
+from lanebus.common.config import RunConfig, auto_actor_count
+from lanebus.common.envs.factory import env_spec, make_env
+from lanebus.common.bus.validation import check_generation, check_weights
 
 __all__ = ["SearchActor", "LatestGeneration", "score"]
 

@@ -46,16 +46,16 @@ from pathlib import Path
 from tqdm import tqdm
 
 WINDOW_FROM = 0.10  # the steady window starts at this fraction of the budget
-# an actor's cumulative timers (actors/actor.py): waiting on credit, env step and reset, policy, pieces out
+# an actor's cumulative timers (actors/rollout/loop.py): waiting on credit, env step and reset, policy, pieces out
 ACTOR_TIMES = ("actor/credit_wait_s", "actor/env_s", "actor/policy_s", "actor/send_s")
 
 # one bare env process: make the env, say "ready", wait for "go", step for the given seconds, print JSON
 _BARE = r"""
 import json, sys, time
 import numpy as np
-from common.config import EnvConfig
-from common.envs import make_env, stay_action
-from common.networks import set_single_thread
+from lanebus.common.config import EnvConfig
+from lanebus.common.envs.factory import make_env, stay_action
+from lanebus.common.networks import set_single_thread
 set_single_thread()
 seconds, seed, env_id = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 env = make_env(EnvConfig(id=env_id), seed=seed)
@@ -119,9 +119,9 @@ class CpuSampler:
     @staticmethod
     def _role(cmdline: list[str]) -> str:
         for i, word in enumerate(cmdline):
-            if word in ("learner", "record", "actor") and i > 0 and cmdline[i - 1] == "deploy.cli":
+            if word in ("learner", "record", "actor") and i > 0 and cmdline[i - 1] == "lanebus.deploy.cli":
                 return {"record": "recorder"}.get(word, word)
-            if word == "train" and i > 0 and cmdline[i - 1] == "deploy.cli":
+            if word == "train" and i > 0 and cmdline[i - 1] == "lanebus.deploy.cli":
                 return "launcher"
         return "other"  # the evaluation's workers, ...
 
@@ -182,7 +182,7 @@ class CpuSampler:
 
 def steady_rate(run_dir: Path, budget: int) -> dict:
     """env steps/s over the learner's metrics from 10% of the budget to the last message before it."""
-    from deploy.plot import load_run
+    from lanebus.deploy.observe.plot import load_run
 
     curves = load_run(run_dir)
     points = [(t / 1e9, v["learner/env_steps"]) for t, v in curves.learner if "learner/env_steps" in v]
@@ -208,7 +208,7 @@ def steady_rate(run_dir: Path, budget: int) -> dict:
 
 def run_lanebus(n: int, steps: int, out: Path, label: str, flags: list[str], seed: int) -> dict:
     run = f"eff-{label}-{n}"
-    cmd = [sys.executable, "-m", "deploy.cli", "train", "--actors", str(n), "--steps", str(steps), "--quiet",
+    cmd = [sys.executable, "-m", "lanebus.deploy.cli", "train", "--actors", str(n), "--steps", str(steps), "--quiet",
            "--eval.episodes", "1", "--eval.select-every", "0", "--seed", str(seed), "--run", run,
            "--out", str(out), *flags]
     before = set(out.glob(f"{run}-*"))

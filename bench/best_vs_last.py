@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from actors.evaluate import play_episode, policy_by_name, summarize
-from common.config import RunConfig
-from common.envs import make_env
-from common.options import from_dict
-from common.weights import load_checkpoint
-from learner.resume import ResumeState
+from lanebus.actors.evaluation.evaluate import play_episode, policy_by_name, summarize
+from lanebus.common.config import RunConfig
+from lanebus.common.envs.factory import make_env
+from lanebus.common.config.options import from_dict
+from lanebus.common.bus.weights import load_checkpoint
+from lanebus.learner.resume import ResumeState
 
-# the acting network's name in each trainer's resume state (learner/dqn.py, learner/onpolicy.py parts())
+# the acting network's name in each trainer's resume state (learner/dqn/trainer.py, learner/policy_gradient/onpolicy.py parts())
 ACTING = {"dqn": "q", "reinforce": "policy", "ppo": "policy"}
 
 

@@ -33,11 +33,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(n: int, steps: int, out: Path, seed: int) -> dict:
-    from deploy.plot import load_run
+    from lanebus.deploy.observe.plot import load_run
 
     name = f"bcast-{n}"
     before = set(out.glob(f"{name}-*"))
-    cmd = [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--algo", "dqn", "--actors", str(n),
+    cmd = [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--algo", "dqn", "--actors", str(n),
            "--force-actors", "true", "--steps", str(steps), "--quiet", "--eval.episodes", "1",
            "--eval.select-every", "0", "--seed", str(seed), "--run", name, "--out", str(out)]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False, env={**os.environ, "PYTHONPATH": str(ROOT)})

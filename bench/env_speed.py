@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from common.config import EnvConfig
-from common.envs import make_env, stay_action
+from lanebus.common.config import EnvConfig
+from lanebus.common.envs.factory import make_env, stay_action
 
 
 def actions(n_actions: int, stay: int, length: int = 1000, seed: int = 0) -> list[int]:

@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from actors.evaluate import greedy_policy, policy_by_name
-from common import keys, wire
-from common.archive_index import read_archive
-from common.config import LANE_SWITCH_ID, RunConfig
-from common.envs import make_env
-from common.options import from_dict
-from common.weights import from_message
+from lanebus.actors.evaluation.evaluate import greedy_policy, policy_by_name
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.pieces import read_archive
+from lanebus.common.config import LANE_SWITCH_ID, RunConfig
+from lanebus.common.envs.factory import make_env
+from lanebus.common.config.options import from_dict
+from lanebus.common.bus.weights import from_message
 
 
 def lane_share(cfg: RunConfig, name: str, checkpoint: Path | None, episodes: int, weights=None) -> dict:

@@ -5,7 +5,7 @@ core), or with ``--collect`` only reads run folders already there, then prints
 a markdown table (greedy policy and references on the same fixed seeds, 100 by default and 30
 when the README's tables were taken; mean
 ± standard error, crash rate, mean speed, lane changes) and draws the learning
-curves into a PNG (deploy/plot.py, as `lanebus plot` does).
+curves into a PNG (deploy/observe/plot.py, as `lanebus plot` does).
 
     python bench/lane_switch_figures.py                         # the default budget, all five algorithms
     python bench/lane_switch_figures.py --budget long           # the documented longer budgets
@@ -22,8 +22,8 @@ import sys
 import time
 from pathlib import Path
 
-from actors.evaluate import EvalResult, compare
-from deploy.plot import plot_archives
+from lanebus.actors.evaluation.evaluate import EvalResult, compare
+from lanebus.deploy.observe.plot import plot_archives
 
 CURVES_TITLE = "lane switching: mean return of the last 20 episodes"
 
@@ -107,7 +107,7 @@ def main() -> int:
         wall = None
         if not args.collect:
             start = time.monotonic()
-            res = subprocess.run([sys.executable, "-m", "deploy.cli", "train", *flags, "--run", name,
+            res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "train", *flags, "--run", name,
                                   "--out", args.out, "--quiet", *args.extra], capture_output=True, text=True)
             wall = time.monotonic() - start
             if res.returncode != 0:

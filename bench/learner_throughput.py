@@ -9,11 +9,11 @@ the same batch and optimizer settings, sampling from its own ``ReplayBuffer``. B
 same random transitions. Alternated ``--repeats`` times; the ratio is lanebus ÷ SB3 (goal ≥ 1.5). Four
 more lines take lanebus's parts away one at a time: one update a call (each with its own target forward
 and loss), then ``torch.optim.Adam`` (fused) and per-tensor clipping instead of the flat buffers
-(``learner/flat_adam.py``) as well, then autograd's backward pass instead of the hand-written gradient
-(``learner/td_grad.py``) as well, then torch's per-tensor Adam loop as well.
+(``learner/dqn/flat_adam.py``) as well, then autograd's backward pass instead of the hand-written gradient
+(``learner/dqn/td_grad.py``) as well, then torch's per-tensor Adam loop as well.
 
 **ingest** (real processes on a real Zenoh router opened here on a free loopback port, multicast
-scouting off): the learner role (``python -m deploy.cli learner``, DQN on the lane-switch env, every
+scouting off): the learner role (``python -m lanebus.deploy.cli learner``, DQN on the lane-switch env, every
 check on) fed by ``--actors`` synthetic actor processes that publish valid Rollout pieces of
 ``--unroll`` random transitions as fast as the learner's credits let them (no env, no policy), while
 the learner trains at ``--updates-per-step``. Transitions/s = the learner's ``learner/env_steps``
@@ -56,9 +56,9 @@ def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool
                     manual_grad: bool = True, flat: bool = True, per_call: int = 8) -> float:
     import torch
 
-    from common.config import DQNConfig
-    from learner.dqn import QNetworks
-    from learner.replay import ReplayBuffer
+    from lanebus.common.config import DQNConfig
+    from lanebus.learner.dqn.trainer import QNetworks
+    from lanebus.learner.dqn.replay_buffer import ReplayBuffer
 
     cfg = DQNConfig(batch_size=batch)
     nets = QNetworks(obs.shape[1:], 3, cfg, manual_grad=manual_grad, flat=flat)
@@ -103,7 +103,7 @@ def sb3_updates(obs, actions, rewards, updates: int, batch: int) -> float:
 def part_updates(args) -> dict:
     import torch
 
-    from common.networks import set_single_thread
+    from lanebus.common.networks import set_single_thread
 
     set_single_thread()
     obs, actions, rewards = _random_transitions(10_000, (5, 5), 3, seed=0)
@@ -142,10 +142,10 @@ def part_updates(args) -> dict:
 _ACTOR = r"""
 import json, sys, threading, time
 import numpy as np
-from actors.main import CreditGate
-from common import keys, wire
-from common.bus import Bus
-from common.config import BusConfig
+from lanebus.actors.rollout.role import CreditGate
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
 endpoint, run, ident, unroll, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 rng = np.random.default_rng(ident)
 gate, stop = CreditGate(ident), threading.Event()
@@ -187,10 +187,10 @@ def _free_endpoint() -> str:
 
 
 def part_ingest(args) -> dict:
-    from common import keys, wire
-    from common.bus import Bus
-    from common.config import BusConfig, DQNConfig, EvalConfig, RunConfig
-    from common.options import dumps_json
+    from lanebus.common.bus import keys, wire
+    from lanebus.common.bus.session import Bus
+    from lanebus.common.config import BusConfig, DQNConfig, EvalConfig, RunConfig
+    from lanebus.common.config.options import dumps_json
 
     endpoint, run = _free_endpoint(), "ingest-bench"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -205,7 +205,7 @@ def part_ingest(args) -> dict:
         (Path(tmp) / "config.json").write_text(dumps_json(cfg))
         bus.subscribe(keys.metrics(run, "learner", 0), "Metrics",
                       lambda _k, m: learner_metrics.append((time.time(), dict(m.values))))
-        learner = subprocess.Popen([sys.executable, "-m", "deploy.cli", "learner", "--config", f"{tmp}/config.json",
+        learner = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "learner", "--config", f"{tmp}/config.json",
                                     "--run-dir", tmp], env=env, stdout=subprocess.DEVNULL,
                                    stderr=open(f"{tmp}/learner.log", "w"))  # noqa: SIM115 (the process owns it)
         actors = [subprocess.Popen([sys.executable, "-c", _ACTOR, endpoint, run, str(i), str(args.unroll),
@@ -251,7 +251,7 @@ def part_ingest(args) -> dict:
 
 
 def main() -> int:
-    from common.config import DQNConfig
+    from lanebus.common.config import DQNConfig
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--part", choices=("updates", "ingest", "both"), default="both",

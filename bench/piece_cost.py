@@ -52,9 +52,9 @@ def main() -> int:
         if getattr(args, name) < 1:
             parser.error(f"--{name} {getattr(args, name)} is out of range: it must be >= 1")
 
-    from common import wire
-    from common.validation import RolloutLimits, check_rollout_contents
-    from learner.replay import ReplayBuffer
+    from lanebus.common.bus import wire
+    from lanebus.common.bus.validation import RolloutLimits, check_rollout_contents
+    from lanebus.learner.dqn.replay_buffer import ReplayBuffer
 
     rng, t = np.random.default_rng(0), args.unroll
     payload = wire.Rollout(

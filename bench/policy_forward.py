@@ -5,7 +5,7 @@ For the lane-switch networks (the DQN Q-network, its dueling form and the policy
 repeat, median (min-max) over ``--repeats``:
 
 - **torch**: ``net(torch.as_tensor(obs).unsqueeze(0))[0]`` under ``no_grad``, then the argmax (the
-  actors' forward before ``common.networks.OneObservation``);
+  actors' forward before ``lanebus.common.networks.OneObservation``);
 - **numpy**: ``OneObservation(net)(obs)``, then the argmax;
 
 and, for scale, one step of the default lane-switch env with a mostly-stay policy. One torch thread.
@@ -28,9 +28,9 @@ import time
 import numpy as np
 import torch
 
-from common.config import EnvConfig
-from common.envs import make_env, stay_action
-from common.networks import OneObservation, policy_network, q_network, set_single_thread
+from lanebus.common.config import EnvConfig
+from lanebus.common.envs.factory import make_env, stay_action
+from lanebus.common.networks import OneObservation, policy_network, q_network, set_single_thread
 
 
 def torch_argmax(net, obs) -> int:

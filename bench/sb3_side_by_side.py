@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common.config import auto_actor_count
-from common.run_folder import RunFolder
+from lanebus.common.config import auto_actor_count
+from lanebus.common.archive.run_folder import RunFolder
 
 
 class _SB3Greedy:
@@ -51,7 +51,7 @@ class _SB3Greedy:
 
 def lanebus_config(algo: str, extra: list[str]):
     """The RunConfig `lanebus train --algo ALGO EXTRA...` resolves to (its env is SB3's too)."""
-    from deploy.cli import build_parser, resolve_config
+    from lanebus.deploy.cli.commands import build_parser, resolve_config
 
     cfg = resolve_config(build_parser().parse_args(["train", "--algo", algo, *extra]))
     if algo == "ppo":
@@ -93,8 +93,8 @@ def run_sb3(cfg, steps: int, seed: int, episodes: int, n_envs: int) -> dict:
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from actors.evaluate import play_episode, summarize
-    from common.envs import make_env
+    from lanebus.actors.evaluation.evaluate import play_episode, summarize
+    from lanebus.common.envs.factory import make_env
 
     torch.set_num_threads(1)
     if cfg.algo == "dqn":
@@ -113,7 +113,7 @@ def run_sb3(cfg, steps: int, seed: int, episodes: int, n_envs: int) -> dict:
 
 def run_lanebus(algo: str, steps: int, seed: int, out: Path, episodes: int, actors: int, extra: list[str]) -> dict:
     name = f"lanebus-{algo}-s{seed}"
-    cmd = [sys.executable, "-m", "deploy.cli", "train", "--algo", algo, "--steps", str(steps), "--seed", str(seed),
+    cmd = [sys.executable, "-m", "lanebus.deploy.cli", "train", "--algo", algo, "--steps", str(steps), "--seed", str(seed),
            "--run", name, "--out", str(out), "--eval.episodes", str(episodes), "--quiet", *extra, "--actors",
            str(actors)]
     start = time.monotonic()

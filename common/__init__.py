@@ -1,4 +1,11 @@
-"""lanebus ground floor: schema, key expressions, bus wiring, envs, networks, configs, archives.
+"""lanebus.common, the ground floor: what every process of a run shares.
 
-Nothing here imports from ``actors``, ``learner`` or ``deploy``.
+    config/     the typed run configs, their TOML and flag forms, and the algorithm registry
+    envs/       the lane-switching simulator (highway-env, and its faster twin) and the env factory
+    bus/        the bus and its protocol: Zenoh sessions, key expressions, the wire schema, access, credentials
+    archive/    MCAP archives: writing, reading, pieces and the run folder
+    networks    the MLPs that actors and learners share
+    perturbation  seeded parameter perturbations for policy search
+
+Nothing here imports from ``lanebus.actors``, ``lanebus.learner`` or ``lanebus.deploy``.
 """

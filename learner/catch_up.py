@@ -28,10 +28,10 @@ import threading
 from collections import Counter
 from pathlib import Path
 
-from common import keys, wire
-from common.archive_index import read_archive
-from common.validation import check_rollout_contents
-from common.wire import WireError, check_rollout
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.pieces import read_archive
+from lanebus.common.bus.validation import check_rollout_contents
+from lanebus.common.bus.wire import WireError, check_rollout
 
 __all__ = ["CatchUp"]
 

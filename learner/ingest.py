@@ -1,7 +1,7 @@
 """Rollout ingest: checks every Rollout, tracks per-actor sequence numbers, and queues it.
 
 A rollout is used only if it decodes, holds together, fits the run
-(common/validation.py: actions in range, finite floats, known actor id, piece
+(common/bus/validation.py: actions in range, finite floats, known actor id, piece
 length, a policy version the learner has published) and carries the next or a
 later sequence number of its actor: a repeated or late one is counted and
 dropped, so no step enters the replay buffer twice. Every rejection raises a
@@ -26,8 +26,8 @@ from collections import Counter
 
 from typing import Callable
 
-from common.validation import MAX_SEQ_JUMP, RolloutLimits, check_rollout_contents
-from common.wire import WireError, check_rollout
+from lanebus.common.bus.validation import MAX_SEQ_JUMP, RolloutLimits, check_rollout_contents
+from lanebus.common.bus.wire import WireError, check_rollout
 
 __all__ = ["RolloutIngest"]
 

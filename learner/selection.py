@@ -36,9 +36,9 @@ import copy
 import numpy as np
 import torch
 
-from common.config import EvalConfig
-from common.envs import action_mask
-from common.networks import masked_logits
+from lanebus.common.config import EvalConfig
+from lanebus.common.envs.factory import action_mask
+from lanebus.common.networks import masked_logits
 
 __all__ = ["greedy_return", "BestWeights", "ActorScores", "scored_by", "SELECTION_SEED"]
 

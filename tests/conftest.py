@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from common.bus import Bus
-from common.config import BusConfig
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
 
 
 def free_port() -> int:
@@ -52,8 +52,8 @@ def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, to
     """A Bus into a run that `train()` is starting, as the run's ``role`` identity (what that role gets; a role
     lanebus has no identity for, e.g. "intruder", gets the replay user's: an insider who may put experience and
     metrics, never the learner's keys or control): waits until the launcher has written them and its router is up."""
-    from common.bus import BusError
-    from common.credentials import RUN_IDENTITIES, RunCredentials
+    from lanebus.common.bus.session import BusError
+    from lanebus.common.bus.credentials import RUN_IDENTITIES, RunCredentials
 
     deadline = time.monotonic() + timeout
     while True:
@@ -71,5 +71,5 @@ def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, to
 def credentials_of_a_dead_launcher(endpoint: str, run: str = "local") -> None:
     """A real process writes a run's credential files for ``endpoint`` and dies without removing them, as a
     launcher killed with SIGKILL does (into ``$LANEBUS_CREDENTIALS_DIR``)."""
-    code = f"import os; from common.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
+    code = f"import os; from lanebus.common.bus.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
     subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], check=True, timeout=60)

@@ -14,7 +14,7 @@ def start_run(tmp_path, endpoint, run: str, extra: tuple[str, ...] = (), preexec
     """`lanebus train` on CartPole, 20k steps, 2 actors, a small network, 2 evaluation episodes (``extra``:
     more flags; ``preexec_fn``: run in the child before it starts, e.g. to start it as a shell's background job)."""
     return subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", str(STEPS), "--actors", "2",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", str(STEPS), "--actors", "2",
          "--dqn.hidden", "32", "32", "--eval.episodes", "2", "--eval.select-every", "0", "--run", run,
          "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
@@ -31,7 +31,7 @@ def role_pid(run_root, role: str, ident: int | None = None, timeout: float = 120
                 cmd = open(f"/proc/{entry}/cmdline", "rb").read().split(b"\0")
             except OSError:
                 continue
-            if (b"deploy.cli" in cmd and role.encode() in cmd and any(str(run_root).encode() in c for c in cmd)
+            if (b"lanebus.deploy.cli" in cmd and role.encode() in cmd and any(str(run_root).encode() in c for c in cmd)
                     and (ident is None or (b"--id" in cmd and cmd[cmd.index(b"--id") + 1] == str(ident).encode()))):
                 return int(entry)
         time.sleep(0.2)
@@ -42,8 +42,8 @@ def wait_until_training(run_root, run: str, actors=(0, 1), timeout: float = 180.
     """Until the run's archive (its first piece, read while it is written) holds a rollout from each of
     ``actors``: training is under way then, however slowly the machine started the roles. AssertionError if
     it never does."""
-    from common import keys
-    from common.archive import read_messages
+    from lanebus.common.bus import keys
+    from lanebus.common.archive.mcap_file import read_messages
 
     wanted = {keys.rollout(run, a) for a in actors}
     deadline = time.monotonic() + timeout

@@ -13,15 +13,15 @@ from collections import defaultdict
 
 import pytest
 
-from common import wire
-from common.archive import read_messages
-from common.config import EnvConfig
-from common.envs import make_env
-from common.networks import q_network
-from common.weights import load_checkpoint, load_into
-from learner.selection import SELECTION_SEED, greedy_return
+from lanebus.common.bus import wire
+from lanebus.common.archive.mcap_file import read_messages
+from lanebus.common.config import EnvConfig
+from lanebus.common.envs.factory import make_env
+from lanebus.common.networks import q_network
+from lanebus.common.bus.weights import load_checkpoint, load_into
+from lanebus.learner.selection import SELECTION_SEED, greedy_return
 
-LANEBUS = [sys.executable, "-m", "deploy.cli"]
+LANEBUS = [sys.executable, "-m", "lanebus.deploy.cli"]
 EPISODES = 2
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-import deploy
+from lanebus import deploy
 
 CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
 
@@ -15,7 +15,7 @@ CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
 def _train(tmp_path, endpoint, replay: str, seed: int) -> dict:
     out = tmp_path / f"seed{seed}"
     res = subprocess.run(
-        [sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIG), "--run", "cartpole",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--config", str(CONFIG), "--run", "cartpole",
          "--out", str(out), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet", "--seed", str(seed),
          "--dqn.prioritized", str(replay == "prioritized").lower()],
         capture_output=True, text=True, timeout=600)

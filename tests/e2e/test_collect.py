@@ -8,12 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from common import wire
-from common.archive import read_messages
+from lanebus.common.bus import wire
+from lanebus.common.archive.mcap_file import read_messages
 
 
 def _collect(tmp_path, endpoint, policy, *flags):
-    return subprocess.run([sys.executable, "-m", "deploy.cli", "collect", policy, *flags, "--run", "col",
+    return subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "collect", policy, *flags, "--run", "col",
                            "--out", str(tmp_path), "--bus.listen", endpoint, "--quiet"],
                           capture_output=True, text=True, timeout=600)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from common.config import format_cores
+from lanebus.common.config import format_cores
 
 from tests.e2e.cartpole_run import role_pid
 
@@ -31,7 +31,7 @@ def _pinned_run(tmp_path, endpoint, actors: int, cores: tuple[int, int]) -> tupl
     trains (by role; actors as "actor i"), and the launcher's output. The run must finish with a checkpoint."""
     a, b = cores
     run = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "8000", "--actors",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "8000", "--actors",
          str(actors), "--dqn.hidden", "16", "--eval.episodes", "2", "--eval.select-every", "0", "--run", "pinned",
          "--out", str(tmp_path), "--bus.listen", endpoint, "--cores", f"{a},{b}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -23,13 +23,13 @@ import zenoh
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-import deploy
+from lanebus import deploy
 from conftest import join_run_as_role
-from common import keys, wire
-from common.archive import RAW_ENCODING, read_messages
-from common.config import BusConfig
-from common.networks import q_network
-from common.weights import to_message
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import RAW_ENCODING, read_messages
+from lanebus.common.config import BusConfig
+from lanebus.common.networks import q_network
+from lanebus.common.bus.weights import to_message
 
 CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
 RUN = "fuzz"
@@ -143,7 +143,7 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     attacker = threading.Thread(target=_attack, args=(bus_cfg, report, done), daemon=True)
     attacker.start()
     res = subprocess.run(
-        [sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIG), "--run", RUN, "--out", str(tmp_path),
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--config", str(CONFIG), "--run", RUN, "--out", str(tmp_path),
          "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
         capture_output=True, text=True, timeout=900)
     attacker.join(30)
@@ -157,7 +157,7 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     # Untouched runs of this config end at 500 in most runs (the CartPole DQN test asks >= 400), 329 once.
     # While the replay user could still put credits, fuzzed runs ended at 187.4 and 213.5 in two of four
     # runs (2026-12-20): a forged or mutated credit, taken as the learner's until its next real one, let
-    # the actor run ahead of the updates. The router now refuses them (common/access.py).
+    # the actor run ahead of the updates. The router now refuses them (common/bus/access.py).
     dropped = {k.split("/", 2)[2]: v for k, v in learner.items() if k.startswith("bus/dropped/")}
     print(f"fuzzed run: eval {summary['eval'][0]['mean_return']:.1f}, learner dropped {dropped}, "
           f"rejected {summary['rejected']}, ignored FINISHED {summary['ignored_finished']}")

@@ -19,13 +19,13 @@ import sys
 
 import pytest
 
-from actors.evaluate import EvalResult, compare
+from lanebus.actors.evaluation.evaluate import EvalResult, compare
 
 
 @pytest.mark.slow
 def test_default_dqn_run_beats_always_stay_on_lane_switching(tmp_path, endpoint):
     res = subprocess.run(
-        [sys.executable, "-m", "deploy.cli", "train", "--actors", "2", "--run", "lanes", "--out", str(tmp_path),
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--actors", "2", "--run", "lanes", "--out", str(tmp_path),
          "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
         capture_output=True, text=True, timeout=1800)
     assert res.returncode == 0, res.stderr[-4000:]

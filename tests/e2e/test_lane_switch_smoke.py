@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-LANEBUS = [sys.executable, "-m", "deploy.cli"]
+LANEBUS = [sys.executable, "-m", "lanebus.deploy.cli"]
 
 
 def test_lane_switch_train_smoke_run(tmp_path, endpoint):
@@ -80,8 +80,8 @@ def test_a_masked_ppo_run_archives_every_mask_and_acts_within_them(tmp_path, end
     none of them, every archived action is one its mask allowed, and outer lanes were masked."""
     import numpy as np
 
-    from common import wire
-    from common.archive import read_messages
+    from lanebus.common.bus import wire
+    from lanebus.common.archive.mcap_file import read_messages
 
     res = subprocess.run(
         LANEBUS + ["train", "--algo", "ppo", "--steps", "600", "--actors", "2", "--ppo.steps-per-update", "128",

@@ -11,10 +11,10 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from common import keys
-from common.bus import Bus
-from common.config import BusConfig
-from common.credentials import RunCredentials
+from lanebus.common.bus import keys
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import RunCredentials
 
 from .cartpole_run import wait_until_training
 
@@ -28,14 +28,14 @@ def _roles_of(run_root: Path) -> list[int]:
                 cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
             except OSError:
                 continue
-            if "deploy.cli" in cmdline and str(run_root) in cmdline:
+            if "lanebus.deploy.cli" in cmdline and str(run_root) in cmdline:
                 pids.append(int(entry.name))
     return pids
 
 
 def test_roles_stop_and_the_archive_is_finished_when_the_launcher_dies(tmp_path, endpoint):
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "10000000", "--actors", "1",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "10000000", "--actors", "1",
          "--out", str(tmp_path), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-import deploy
-from common import wire
-from common.archive import read_messages
+from lanebus import deploy
+from lanebus.common.bus import wire
+from lanebus.common.archive.mcap_file import read_messages
 
 ROOT = Path(deploy.__file__).resolve().parent.parent
 CONFIG = ROOT / "deploy" / "configs" / "cartpole_dqn.toml"
@@ -67,7 +67,7 @@ class Hosts:
     def start(self, host: str, args: list[str], log: Path) -> subprocess.Popen:
         """``lanebus ARGS`` inside ``host``'s namespace (`ip netns exec` execs it: the pid is lanebus's)."""
         with open(log, "w") as out:
-            proc = subprocess.Popen(["ip", "netns", "exec", f"{self.tag}{host}", sys.executable, "-m", "deploy.cli",
+            proc = subprocess.Popen(["ip", "netns", "exec", f"{self.tag}{host}", sys.executable, "-m", "lanebus.deploy.cli",
                                      *args], stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                     cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
         self.procs.append(proc)
@@ -162,7 +162,7 @@ def test_a_run_across_hosts(hosts, tmp_path):
     assert learner["ingest/seq_gaps"] == 0
 
     # the archive: every rollout of both actors, numbered without a hole, exactly those the learner took in
-    shown = subprocess.run([sys.executable, "-m", "deploy.cli", "inspect", "--json", str(run_dir / "archive.mcap")],
+    shown = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "inspect", "--json", str(run_dir / "archive.mcap")],
                            capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert shown.returncode == 0, shown.stderr
     sequences = json.loads(shown.stdout)["sequences"]

@@ -9,7 +9,7 @@ import pytest
 
 from .cartpole_run import start_run
 
-from common.archive import read_messages
+from lanebus.common.archive.mcap_file import read_messages
 
 
 UPDATES = 36000  # 24000 scored 148.1 on one CI archive (2026-12-21), under the 150 below
@@ -25,7 +25,7 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     # over five archives 6000 updates scored 139-466 on 20 episodes, 12000 updates 321-469; a CI run's archive
     # then gave 120 at 12000 (216 at 18000, 281 at 24000, 408 at 36000; the learner is deterministic given
     # the archive), and three more archives 375, 437, 478 at 12000 and 419, 436, 500 at 24000
-    res = subprocess.run([sys.executable, "-m", "deploy.cli", "learn", "--from", str(source), "--offline.updates",
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(source), "--offline.updates",
                           str(UPDATES), "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-4000:]
@@ -42,6 +42,6 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
 
 
 def test_learn_names_a_missing_archive(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "deploy.cli", "learn", "--from", str(tmp_path / "nothing")],
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "nothing" in res.stderr and "Traceback" not in res.stderr, res.stderr

@@ -15,9 +15,9 @@ import pytest
 
 from .cartpole_run import role_pid, start_run, wait_until_training
 
-from common import keys, wire
-from common.archive import finished_cleanly, read_messages
-from common.archive_index import archive_pieces
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import finished_cleanly, read_messages
+from lanebus.common.archive.pieces import archive_pieces
 
 
 def _seqs(messages):
@@ -62,7 +62,7 @@ def test_a_killed_recorder_is_restarted_into_a_new_piece(tmp_path, endpoint):
         assert max(w for _, w in before[actor]) >= killed_at - 2.0
 
     fixed = run_dir / "recovered.mcap"
-    res = subprocess.run([sys.executable, "-m", "deploy.cli", "recover", str(old.path), str(fixed)],
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "recover", str(old.path), str(fixed)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert finished_cleanly(fixed) and _seqs(read_messages(fixed)) == before

@@ -6,13 +6,13 @@ import subprocess
 import sys
 import time
 
-from common.archive import read_metadata
+from lanebus.common.archive.mcap_file import read_metadata
 
 
 def test_a_recorder_and_an_actor_started_by_hand_serve_a_learner_only_coordinator(tmp_path, router):
     connect = ["--bus.connect", router.connect, "--run", "split"]
     train = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "3000", "--dqn.hidden", "16",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "3000", "--dqn.hidden", "16",
          "--eval.episodes", "2", "--eval.select-every", "0", "--out", str(tmp_path / "coordinator"),
          "--roles", "learner", "--actor-ids", "1", *connect],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -20,9 +20,9 @@ def test_a_recorder_and_an_actor_started_by_hand_serve_a_learner_only_coordinato
     try:
         time.sleep(2)  # the coordinator is up and waiting for a recorder
         archive = tmp_path / "elsewhere" / "archive.mcap"
-        others.append(subprocess.Popen([sys.executable, "-m", "deploy.cli", "record", *connect, "--archive",
+        others.append(subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "record", *connect, "--archive",
                                         str(archive)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
-        others.append(subprocess.Popen([sys.executable, "-m", "deploy.cli", "actor", *connect],
+        others.append(subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "actor", *connect],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         out, err = train.communicate(timeout=300)
         assert train.returncode == 0, err[-3000:]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-import deploy
-from learner.resume import ResumeError, ResumeState
+from lanebus import deploy
+from lanebus.learner.resume import ResumeError, ResumeState
 
 CONFIG = Path(deploy.__file__).parent / "configs" / "cartpole_dqn.toml"
 
@@ -31,7 +31,7 @@ def _roles_alive(run_dir: Path) -> bool:
                 cmd = (entry / "cmdline").read_bytes()
             except OSError:
                 continue
-            if b"deploy.cli" in cmd and str(run_dir).encode() in cmd:
+            if b"lanebus.deploy.cli" in cmd and str(run_dir).encode() in cmd:
                 return True
     return False
 
@@ -39,7 +39,7 @@ def _roles_alive(run_dir: Path) -> bool:
 def _killed_and_resumed(root: Path, endpoint: str, seed: int) -> dict:
     """A run of the learning test's config killed after 16k steps and resumed to its end: its summary."""
     flags = ["--out", str(root), "--bus.listen", endpoint, "--bus.connect", endpoint, "--quiet"]
-    launcher = subprocess.Popen([sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIG), "--run", "res",
+    launcher = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "train", "--config", str(CONFIG), "--run", "res",
                                  "--resume-every", "1", "--seed", str(seed), *flags],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 300
@@ -58,7 +58,7 @@ def _killed_and_resumed(root: Path, endpoint: str, seed: int) -> dict:
     stopped_at = _env_steps(run_dir)
     assert 16000 <= stopped_at < 40000
 
-    res = subprocess.run([sys.executable, "-m", "deploy.cli", "train", "--resume", str(run_dir), *flags],
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "train", "--resume", str(run_dir), *flags],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-4000:]
     summary = json.loads((run_dir / "summary.json").read_text())

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-import deploy
+from lanebus import deploy
 
 CONFIGS = Path(deploy.__file__).parent / "configs"
 
@@ -16,7 +16,7 @@ CONFIGS = Path(deploy.__file__).parent / "configs"
 @pytest.mark.parametrize("algo", ["es", "hillclimb"])
 def test_search_reaches_300_on_cartpole(tmp_path, endpoint, algo):
     res = subprocess.run(
-        [sys.executable, "-m", "deploy.cli", "train", "--config", str(CONFIGS / f"cartpole_{algo}.toml"),
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--config", str(CONFIGS / f"cartpole_{algo}.toml"),
          "--algo", algo, "--run", algo, "--out", str(tmp_path), "--bus.listen", endpoint,
          "--bus.connect", endpoint, "--quiet"],
         capture_output=True, text=True, timeout=600)

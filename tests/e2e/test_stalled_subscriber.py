@@ -1,7 +1,7 @@
 """A subscriber that stops reading (SIGSTOP: a paused terminal, a sleeping laptop, a slow link) in a real
 CartPole run: an observer's stop costs the run nothing, and Ctrl-C ends a run whatever a client does.
 
-Measured before the fix (common/observers.py): 2500 env steps/s went to 0 a few seconds after the
+Measured before the fix (common/bus/observers.py): 2500 env steps/s went to 0 a few seconds after the
 subscriber stopped, and the launcher took 117-132 s to end after SIGINT.
 """
 
@@ -15,20 +15,20 @@ from pathlib import Path
 import pytest
 
 from .cartpole_run import start_run, wait_until_training
-from common import keys
-from common.bus import Bus
-from common.config import BusConfig
-from deploy.monitor import monitor_credential
+from lanebus.common.bus import keys
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
+from lanebus.deploy.observe.monitor import monitor_credential
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # a process that subscribes to everything the run says, as `lanebus monitor` does, and never reads on its own
 _SUBSCRIBER = """
 import sys, time
-from common import keys
-from common.bus import Bus
-from common.config import BusConfig
-from deploy.monitor import monitor_credential
+from lanebus.common.bus import keys
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
+from lanebus.deploy.observe.monitor import monitor_credential
 endpoint, run, observer = sys.argv[1], sys.argv[2], sys.argv[3] == "observer"
 bus_cfg, credential = monitor_credential(BusConfig(connect=endpoint))
 bus = Bus(bus_cfg, run, "monitor", 0, token=False, credentials=credential, observer=observer)
@@ -97,7 +97,7 @@ def test_a_stopped_observer_does_not_hold_up_the_run(tmp_path, endpoint, run_env
 
 def test_ctrl_c_ends_a_run_that_a_stalled_client_holds_up(tmp_path, endpoint, run_env):
     """A client that is not an observer (a role's session, on another host, stopped): the run waits for it (up to
-    the 60 s lease: common/bus.py STALL_TOLERANCE_S), but Ctrl-C still ends the run, within a bounded time."""
+    the 60 s lease: common/bus/session.py STALL_TOLERANCE_S), but Ctrl-C still ends the run, within a bounded time."""
     run = start_run(tmp_path, endpoint, "stallrole", ("--steps", "2000000"))
     subscriber = None
     try:
@@ -110,10 +110,10 @@ def test_ctrl_c_ends_a_run_that_a_stalled_client_holds_up(tmp_path, endpoint, ru
         took = time.monotonic() - start
         assert run.returncode == 130, err[-3000:]
         # STOP's put given up after 2 s, every role ended within 10 s of SIGTERM, the router's close given up
-        # after 10 s (deploy/launcher.py); before, the put alone waited for the lease
+        # after 10 s (deploy/launch/launcher.py); before, the put alone waited for the lease
         assert took < 45, (took, err[-3000:])
         archive = next(tmp_path.glob("stallrole-*/archive.mcap"))
-        from common.archive import read_messages
+        from lanebus.common.archive.mcap_file import read_messages
 
         assert any(m.topic == keys.rollout("stallrole", 0) for m in read_messages(archive))  # a finished archive
     finally:

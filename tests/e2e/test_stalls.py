@@ -10,8 +10,8 @@ import pytest
 
 from .cartpole_run import STEPS, role_pid, start_run, wait_until_training
 
-from common.archive import read_messages
-from common.config import DQNConfig
+from lanebus.common.archive.mcap_file import read_messages
+from lanebus.common.config import DQNConfig
 
 
 @pytest.mark.slow

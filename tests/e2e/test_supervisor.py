@@ -11,8 +11,8 @@ import pytest
 
 from .cartpole_run import role_pid, start_run, wait_until_training
 
-from common import keys, wire
-from common.archive import read_messages
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import read_messages
 
 
 @pytest.mark.slow

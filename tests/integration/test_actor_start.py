@@ -8,11 +8,11 @@ import time
 
 import pytest
 
-from actors.main import RolloutActor
-from common import keys, wire
-from common.bus import Bus
-from common.config import DQNConfig, EnvConfig, RunConfig
-from common.weights import to_message
+from lanebus.actors.rollout.role import RolloutActor
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import DQNConfig, EnvConfig, RunConfig
+from lanebus.common.bus.weights import to_message
 
 RUN = "start"
 LIMIT = 300

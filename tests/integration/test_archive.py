@@ -9,9 +9,9 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from common import keys, wire
-from common.archive import ArchiveWriter, read_messages, read_metadata, summarize
-from deploy.inspect_archive import inspect_archive
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter, read_messages, read_metadata, summarize
+from lanebus.deploy.observe.inspect_archive import inspect_archive
 
 
 def _write(path, n=50, **kw):
@@ -65,8 +65,8 @@ def test_a_writer_killed_before_finish_leaves_every_flushed_chunk_readable(tmp_p
     path = tmp_path / "killed.mcap"
     code = textwrap.dedent(f"""
         import os
-        from common import keys, wire
-        from common.archive import ArchiveWriter
+        from lanebus.common.bus import keys, wire
+        from lanebus.common.archive.mcap_file import ArchiveWriter
         w = ArchiveWriter({str(path)!r}, chunk_size=1 << 10, flush_seconds=0.0)
         for i in range(300):
             w.add(keys.metrics("r", "actor", 0), wire.encode(wire.Metrics(values={{"i": float(i)}})))
@@ -88,8 +88,8 @@ def test_lanebus_recover_makes_a_killed_writers_file_whole_and_refuses_what_is_n
     path = tmp_path / "killed.mcap"
     code = textwrap.dedent(f"""
         import os
-        from common import keys, wire
-        from common.archive import ArchiveWriter
+        from lanebus.common.bus import keys, wire
+        from lanebus.common.archive.mcap_file import ArchiveWriter
         w = ArchiveWriter({str(path)!r}, metadata={{"config": {{"json": "{{}}"}}}}, chunk_size=1 << 10,
                           flush_seconds=0.0)
         for i in range(300):
@@ -98,7 +98,7 @@ def test_lanebus_recover_makes_a_killed_writers_file_whole_and_refuses_what_is_n
         os._exit(9)  # no finish()
     """)
     subprocess.run([sys.executable, "-c", code], check=False)
-    cli = [sys.executable, "-m", "deploy.cli"]
+    cli = [sys.executable, "-m", "lanebus.deploy.cli"]
     out = subprocess.run(cli + ["inspect", str(path)], capture_output=True, text=True)
     assert out.returncode == 0 and "finished:  NO" in out.stdout
     res = subprocess.run(cli + ["recover", str(path)], capture_output=True, text=True)
@@ -122,8 +122,8 @@ def test_lanebus_recover_makes_a_killed_writers_file_whole_and_refuses_what_is_n
 def test_inspect_shows_rates_sequence_gaps_per_producer_policy_versions_and_the_run_config(tmp_path):
     import json
 
-    from common.config import RunConfig
-    from common.options import dumps_json, from_dict
+    from lanebus.common.config import RunConfig
+    from lanebus.common.config.options import dumps_json, from_dict
 
     cfg = from_dict(RunConfig, {"run": "seen", "env": {"id": "CartPole-v1"}, "steps": 5000, "actors": 2, "seed": 7})
     t0, epoch_a, epoch_b = 1_765_000_000 * 10**9, 1_765_000_000 * 10**9, 1_765_000_005 * 10**9

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from common import keys, wire
-from common.archive import finished_cleanly, read_messages, read_metadata
-from common.archive_index import archive_pieces, load_index, piece_path, read_archive
-from common.bus import Bus
-from common.config import BusConfig, RecordConfig, RunConfig
-from common.options import dumps_json
-from deploy.recorder import Recorder
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import finished_cleanly, read_messages, read_metadata
+from lanebus.common.archive.pieces import archive_pieces, load_index, piece_path, read_archive
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig, RecordConfig, RunConfig
+from lanebus.common.config.options import dumps_json
+from lanebus.deploy.archive.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN = "pieces"
@@ -123,7 +123,7 @@ def test_a_split_by_size_gives_finished_pieces_in_order_that_hold_every_message(
 
 
 def _start_recorder(cfg_path: Path, base: Path, log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "record", "--config", str(cfg_path),
+    return subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "record", "--config", str(cfg_path),
                              "--archive", str(base)], cwd=ROOT, stdout=open(log, "ab"), stderr=subprocess.STDOUT)
 
 

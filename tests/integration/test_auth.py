@@ -9,10 +9,10 @@ import time
 
 import pytest
 
-from common import keys, wire
-from common.bus import Bus, BusError
-from common.config import BusConfig
-from common.credentials import RUN_IDENTITIES, RunCredentials
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.session import Bus, BusError
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import RUN_IDENTITIES, RunCredentials
 
 RUN = "sealed"
 # what each identity may put, by key under lanebus/<run>/ (written out by hand: the router must agree)
@@ -125,9 +125,9 @@ def test_two_runs_on_one_host_keep_their_own_credentials(creds_dir):
 
 
 def test_may_put_says_what_the_router_does():
-    """`lanebus replay` asks common.access.may_put before it sends: it must agree with the table the router is
+    """`lanebus replay` asks lanebus.common.bus.access.may_put before it sends: it must agree with the table the router is
     checked against above, and no rule of one run names another run's keys."""
-    from common.access import may_put
+    from lanebus.common.bus.access import may_put
 
     prefix = keys.run_prefix(RUN) + "/"
     for identity, allowed in MAY_PUT.items():

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from conftest import credentials_of_a_dead_launcher
 
-from common import keys, wire
-from common.bus import Bus, BusError
-from common.config import BusConfig
-from common.credentials import RunCredentials
-from common.observers import OBSERVER_ZIDS
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.session import Bus, BusError
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import RunCredentials
+from lanebus.common.bus.observers import OBSERVER_ZIDS
 
 
 def _wait(pred, timeout=5.0):
@@ -98,7 +98,7 @@ def test_a_killed_runs_leftover_credentials_are_not_presented_to_the_next_router
 
 
 def test_eight_observers_watch_one_router_and_a_ninth_is_told_why_it_cannot(router):
-    """Observers (the monitor, the Foxglove bridge) take the reserved Zenoh ids of common/observers.py, one each."""
+    """Observers (the monitor, the Foxglove bridge) take the reserved Zenoh ids of common/bus/observers.py, one each."""
     observers = [Bus(router, "test", "monitor", i, token=False, observer=True) for i in range(len(OBSERVER_ZIDS))]
     try:
         assert sorted(str(b.session.zid()) for b in observers) == sorted(OBSERVER_ZIDS)

@@ -3,8 +3,8 @@ what to try, without Zenoh's Rust source locations."""
 
 import pytest
 
-from common.bus import Bus, BusError
-from common.config import BusConfig
+from lanebus.common.bus.session import Bus, BusError
+from lanebus.common.config import BusConfig
 
 
 def test_an_unreachable_router_and_a_taken_port_are_named_plainly(endpoint):

@@ -10,10 +10,10 @@ import time
 
 import pytest
 
-from common import keys
-from common.bus import Bus
+from lanebus.common.bus import keys
+from lanebus.common.bus.session import Bus
 from conftest import free_port
-from deploy.coordinator import ActorIds, Coordinator, JoinRefused, NoCoordinator, join_run
+from lanebus.deploy.launch.coordinator import ActorIds, Coordinator, JoinRefused, NoCoordinator, join_run
 
 CONFIG = json.dumps({"run": "c1", "steps": 1234, "bus": {"connect": "tcp/10.9.9.9:7447"}}, indent=2).encode()
 
@@ -56,7 +56,7 @@ def test_no_coordinator_is_a_clear_error_after_the_wait(router):
 
 def test_lanebus_actor_without_a_coordinator_or_a_router_exits_with_one_line(router):
     for where in (router.connect, f"tcp/127.0.0.1:{free_port()}"):  # a router with no run; no router at all
-        res = subprocess.run([sys.executable, "-m", "deploy.cli", "actor", "--bus.connect", where, "--run", "nobody",
+        res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "actor", "--bus.connect", where, "--run", "nobody",
                               "--wait-s", "3"], capture_output=True, text=True, timeout=120)
         assert res.returncode == 1, res.stderr
         last = res.stderr.strip().splitlines()[-1]
@@ -70,11 +70,11 @@ def test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_mute
     env = {**os.environ, "LANEBUS_CREDENTIALS_DIR": str(tmp_path / "creds")}
     env.pop("LANEBUS_ROLE_CREDENTIALS", None)
     train = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "200000", "--actors", "1",
+        [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "200000", "--actors", "1",
          "--actor-ids", "2", "--dqn.hidden", "16", "--run", "own", "--out", str(tmp_path), "--bus.listen", endpoint,
          "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        res = subprocess.run([sys.executable, "-m", "deploy.cli", "actor", "--bus.connect", endpoint, "--run", "own"],
+        res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "actor", "--bus.connect", endpoint, "--run", "own"],
                              capture_output=True, text=True, timeout=180, env=env)
         assert res.returncode == 1, res.stderr
         assert res.stderr.strip().splitlines()[-1] == (

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from conftest import join_run_as_role
-from common import keys, wire
-from common.archive import read_messages, read_metadata
-from common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
-from deploy.launcher import train
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import read_messages, read_metadata
+from lanebus.common.config import BusConfig, DQNConfig, EnvConfig, EvalConfig, RunConfig
+from lanebus.deploy.launch.launcher import train
 
 
 def _inject_bad_rollouts(bus_cfg, done: threading.Event):

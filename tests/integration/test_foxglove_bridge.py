@@ -12,17 +12,17 @@ import time
 
 import pytest
 
-from common import keys, wire
-from common.bus import Bus
-from common.config import BusConfig
-from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
 
 pytest.importorskip("foxglove", reason="foxglove-sdk is not installed (pip install -e '.[test]' installs it)")
 ws_client = pytest.importorskip("websockets.sync.client", reason="websockets is not installed (pip install -e '.[test]')")
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 
-from deploy.foxglove_bridge import FoxgloveConfig, monitor_credential, run_bridge  # noqa: E402
+from lanebus.deploy.observe.foxglove_bridge import FoxgloveConfig, monitor_credential, run_bridge  # noqa: E402
 
 RUN = "fox"
 
@@ -141,8 +141,8 @@ def test_lanebus_monitor_feeds_foxglove_from_its_own_session(sealed_run):
     from conftest import free_port
     from rich.console import Console
 
-    from deploy.monitor import MonitorConfig
-    from deploy.monitor_view import run_monitor
+    from lanebus.deploy.observe.monitor import MonitorConfig
+    from lanebus.deploy.observe.monitor_view import run_monitor
 
     cfg, _ = sealed_run
     port, topic = free_port(), keys.metrics(RUN, "learner", 0)

@@ -4,8 +4,8 @@ learner takes a core from an actor. It used to wake every 5 ms (200 times a seco
 import threading
 import time
 
-from common.config import DQNConfig, EnvConfig, RunConfig
-from learner.main import CREDIT_REPEAT_S, IDLE_WAIT_S, Learner
+from lanebus.common.config import DQNConfig, EnvConfig, RunConfig
+from lanebus.learner.role import CREDIT_REPEAT_S, IDLE_WAIT_S, Learner
 
 
 def test_a_learner_with_nothing_to_do_wakes_about_every_idle_wait(tmp_path, router):

@@ -8,13 +8,13 @@ import sys
 import time
 from pathlib import Path
 
-from common import keys, wire
-from common.archive import ArchiveWriter
-from common.bus import Bus
-from common.config import BusConfig
-from common.credentials import RunCredentials
-from deploy.monitor import MonitorConfig, MonitorFeed, MonitorState
-from deploy.replay import ReplayConfig, replay
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import RunCredentials
+from lanebus.deploy.observe.monitor import MonitorConfig, MonitorFeed, MonitorState
+from lanebus.deploy.archive.replay import ReplayConfig, replay
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,14 +89,14 @@ def test_a_replayed_archive_shows_as_a_run(router, tmp_path, monkeypatch):
 
 def _lanebus(tmp_path, *args, timeout=60):
     env = {k: v for k, v in os.environ.items() if k != "LANEBUS_ROLE_CREDENTIALS"}
-    return subprocess.run([sys.executable, "-m", "deploy.cli", "monitor", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "monitor", *args], capture_output=True, text=True,
                           cwd=ROOT, env={**env, "LANEBUS_CREDENTIALS_DIR": str(tmp_path / "creds")}, timeout=timeout)
 
 
 def test_once_prints_one_frame_and_a_dead_endpoint_is_one_line(router, tmp_path):
     with Bus(router, "cli", "actor", 1) as actor:
         pub = actor.publisher(keys.metrics("cli", "actor", 1))
-        proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "monitor", "--once", "3", "--width", "120",
+        proc = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "monitor", "--once", "3", "--width", "120",
                                  "--bus.connect", router.connect], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, cwd=ROOT, env={**os.environ, "LANEBUS_CREDENTIALS_DIR": str(tmp_path)})
         for i in range(25):  # whenever its session opens within these 2.5 s, it hears some

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import pytest
 
-from common import keys, wire
-from common.archive import finished_cleanly, read_messages
-from common.bus import Bus
-from common.config import RunConfig
-from common.options import dumps_json
-from deploy.recorder import Recorder
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import finished_cleanly, read_messages
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import dumps_json
+from lanebus.deploy.archive.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN = "closing"
@@ -107,7 +107,7 @@ def test_a_burst_of_sigterms_still_leaves_a_finished_archive(tmp_path, router):
     cfg_path, archive, log = tmp_path / "config.json", tmp_path / "archive.mcap", tmp_path / "recorder.log"
     cfg_path.write_text(dumps_json(RunConfig(run=RUN, bus=router)))
     with open(log, "ab") as out:
-        recorder = subprocess.Popen([sys.executable, "-m", "deploy.cli", "record", "--config", str(cfg_path),
+        recorder = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "record", "--config", str(cfg_path),
                                      "--archive", str(archive)], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60

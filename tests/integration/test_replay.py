@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from common import keys, wire
-from common.archive import ArchiveWriter, read_messages
-from common.bus import Bus
-from common.config import BusConfig, RunConfig
-from common.credentials import RunCredentials
-from common.options import dumps_json
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter, read_messages
+from lanebus.common.bus.session import Bus
+from lanebus.common.config import BusConfig, RunConfig
+from lanebus.common.bus.credentials import RunCredentials
+from lanebus.common.config.options import dumps_json
 
 ROOT = Path(__file__).resolve().parents[2]
-LANEBUS = [sys.executable, "-m", "deploy.cli"]
+LANEBUS = [sys.executable, "-m", "lanebus.deploy.cli"]
 T0 = 1_765_000_000 * 10**9  # log time of the first archived message
 
 
@@ -130,7 +130,7 @@ def test_speed_10_is_clearly_faster_and_an_unfinished_archive_replays_too(tmp_pa
         import os, sys
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_replay import _messages
-        from common.archive import ArchiveWriter
+        from lanebus.common.archive.mcap_file import ArchiveWriter
         w = ArchiveWriter({str(path)!r}, chunk_size=1 << 10, flush_seconds=0.0)
         for topic, data, t, raw in _messages("orig"):
             w.add(topic, data, t, raw=raw)
@@ -187,7 +187,7 @@ def test_several_archives_are_merged_by_log_time(tmp_path, router):
 
 
 def test_a_new_run_name_and_a_topics_filter_reach_the_real_recorder_as_a_live_stream(tmp_path, router):
-    from deploy.recorder import Recorder
+    from lanebus.deploy.archive.recorder import Recorder
 
     sent = _write(tmp_path / "a.mcap")
     second = tmp_path / "again" / "archive.mcap"

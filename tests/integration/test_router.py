@@ -7,15 +7,15 @@ import subprocess
 import sys
 import time
 
-from common.config import BusConfig
-from deploy.launcher import external_router
+from lanebus.common.config import BusConfig
+from lanebus.deploy.launch.launcher import external_router
 
 
 def _start_router(tmp_path, endpoint):
     """`lanebus router` with its output in a file (a pipe nobody reads could fill and block it)."""
     log = tmp_path / "router.log"
     with open(log, "w") as out:
-        router = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.listen", endpoint],
+        router = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "router", "--bus.listen", endpoint],
                                   stdout=out, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 60
     while "listening on" not in log.read_text() and router.poll() is None and time.monotonic() < deadline:
@@ -37,7 +37,7 @@ def test_runs_use_a_standalone_router_that_outlives_them(tmp_path, endpoint):
     try:
         for run in ("first", "second"):
             res = subprocess.run(
-                [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
+                [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
                  "--dqn.hidden", "16", "--eval.episodes", "2", "--eval.select-every", "0", "--run", run,
                  "--out", str(tmp_path), "--bus.connect", endpoint, "--quiet"],
                 capture_output=True, text=True, timeout=300)
@@ -64,7 +64,7 @@ def test_an_actor_started_by_hand_joins_a_running_run(tmp_path, endpoint):
     extra = None
     try:
         launcher = subprocess.Popen(
-            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "1",
+            [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "20000", "--actors", "1",
              "--actor-ids", "2", "--dqn.hidden", "16", "--eval.episodes", "2", "--eval.select-every", "0",
              "--run", "joined", "--out", str(tmp_path), "--bus.connect", endpoint, "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -72,7 +72,7 @@ def test_an_actor_started_by_hand_joins_a_running_run(tmp_path, endpoint):
         while not list(tmp_path.glob("joined-*/config.json")) and time.monotonic() < deadline:
             time.sleep(0.2)
         (config,) = tmp_path.glob("joined-*/config.json")
-        extra = subprocess.Popen([sys.executable, "-m", "deploy.cli", "actor", "--config", str(config), "--id", "1"],
+        extra = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "actor", "--config", str(config), "--id", "1"],
                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         _, err = launcher.communicate(timeout=300)
         assert launcher.returncode == 0, err[-3000:]

@@ -15,11 +15,11 @@ from pathlib import Path
 import pytest
 from conftest import free_port
 
-from common import keys, wire
-from common.access import DEPLOY_IDENTITIES
-from common.bus import Bus, BusError
-from common.config import BusConfig
-from deploy.zenoh_configs import PASSWORD_PLACEHOLDER, ZENOH_DIR
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.access import DEPLOY_IDENTITIES
+from lanebus.common.bus.session import Bus, BusError
+from lanebus.common.config import BusConfig
+from lanebus.deploy.launch.zenoh_configs import PASSWORD_PLACEHOLDER, ZENOH_DIR
 
 RUN = "secure"
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make certificates")
@@ -68,7 +68,7 @@ def _router(work: Path, name: str, endpoint: str):
     """`lanebus router --bus.config-file deploy/zenoh/<name>` (the file as shipped), started in ``work``."""
     log = work / f"router-{free_port()}.log"
     with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "router", "--bus.config-file",
+        proc = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "router", "--bus.config-file",
                                  str(ZENOH_DIR / name), "--bus.listen", endpoint],
                                 cwd=work, stdout=out, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 60
@@ -242,7 +242,7 @@ def test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identi
     _fill_secrets(work)
     with _Router(work, "router-acl.json5") as router:
         res = subprocess.run(
-            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
+            [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "1500", "--actors", "1",
              "--dqn.hidden", "16", "--dqn.weights-every", "25", "--eval.episodes", "2", "--eval.select-every", "0",
              "--run", "acl", "--out", str(tmp_path), "--bus.connect", router.endpoint,
              "--bus.config-file", "secrets/client-coordinator.json5", "--quiet"],
@@ -268,7 +268,7 @@ def test_a_role_without_its_own_identity_file_is_named(in_workdir, tmp_path):
         PASSWORD_PLACEHOLDER, _password("coordinator")))
     with _Router(work, "router-acl.json5") as router:
         res = subprocess.run(
-            [sys.executable, "-m", "deploy.cli", "train", "--env", "CartPole-v1", "--steps", "500", "--actors", "1",
+            [sys.executable, "-m", "lanebus.deploy.cli", "train", "--env", "CartPole-v1", "--steps", "500", "--actors", "1",
              "--run", "lonely", "--out", str(tmp_path), "--bus.connect", router.endpoint,
              "--bus.config-file", "lonely/client-coordinator.json5", "--quiet"],
             cwd=work, capture_output=True, text=True, timeout=120, check=False)

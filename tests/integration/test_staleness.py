@@ -6,10 +6,10 @@ import time
 import numpy as np
 
 from conftest import join_run_as_role
-from common import keys, wire
-from common.archive import read_messages
-from common.config import BusConfig, EnvConfig, EvalConfig, OnPolicyConfig, PPOConfig, RunConfig
-from deploy.launcher import train
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import read_messages
+from lanebus.common.config import BusConfig, EnvConfig, EvalConfig, OnPolicyConfig, PPOConfig, RunConfig
+from lanebus.deploy.launch.launcher import train
 
 STUCK = 7  # the stuck actor's id (the run's real actor is 0)
 

@@ -5,16 +5,16 @@ import numpy as np
 import pytest
 import torch
 
-from actors.actor import Actor
-from actors.policies import EnvMasked, SoftmaxPolicy
-from common.config import ConfigError, EnvConfig, OnPolicyConfig, PPOConfig, ReinforceConfig, RunConfig
-from common.envs import action_mask, make_env
-from common.networks import policy_network
-from common.validation import RolloutLimits, check_rollout_contents
-from common.wire import WireError, from_numpy, rollout_arrays
-from learner.onpolicy import Freshness
-from learner.ppo import PPOTrainer
-from learner.reinforce import ReinforceTrainer
+from lanebus.actors.rollout.loop import Actor
+from lanebus.actors.rollout.policies import EnvMasked, SoftmaxPolicy
+from lanebus.common.config import ConfigError, EnvConfig, OnPolicyConfig, PPOConfig, ReinforceConfig, RunConfig
+from lanebus.common.envs.factory import action_mask, make_env
+from lanebus.common.networks import policy_network
+from lanebus.common.bus.validation import RolloutLimits, check_rollout_contents
+from lanebus.common.bus.wire import WireError, from_numpy, rollout_arrays
+from lanebus.learner.policy_gradient.onpolicy import Freshness
+from lanebus.learner.policy_gradient.ppo import PPOTrainer
+from lanebus.learner.policy_gradient.reinforce import ReinforceTrainer
 
 
 def _drive_to(env, lane: int, move: int) -> None:

@@ -2,13 +2,13 @@
 
 import numpy as np
 
-from actors.actor import Actor
-from actors.exploration import Constant, LinearDecay, apex_epsilon, epsilon_schedule
-from actors.policies import EpsilonGreedyPolicy, RandomPolicy
-from common.config import DQNConfig, EnvConfig
-from common.envs import make_env
-from common.networks import q_network
-from common.wire import rollout_arrays
+from lanebus.actors.rollout.loop import Actor
+from lanebus.actors.rollout.exploration import Constant, LinearDecay, apex_epsilon, epsilon_schedule
+from lanebus.actors.rollout.policies import EpsilonGreedyPolicy, RandomPolicy
+from lanebus.common.config import DQNConfig, EnvConfig
+from lanebus.common.envs.factory import make_env
+from lanebus.common.networks import q_network
+from lanebus.common.bus.wire import rollout_arrays
 
 
 def test_pieces_cover_each_episode_exactly_once():
@@ -64,7 +64,7 @@ def test_apex_spread_and_single_actor_decay():
 
 
 def test_new_weights_are_reported_once_at_a_piece_start_and_step_time_is_accounted():
-    from common.weights import to_message
+    from lanebus.common.bus.weights import to_message
 
     env = make_env(EnvConfig(id="CartPole-v1"), seed=2)
     net = q_network((4,), 2, (8,))
@@ -89,7 +89,7 @@ def test_new_weights_are_reported_once_at_a_piece_start_and_step_time_is_account
 
 
 def _weights(net, version: int, **request):
-    from common.weights import to_message
+    from lanebus.common.bus.weights import to_message
 
     msg = to_message(net.state_dict(), version, "dqn")
     for field, value in request.items():
@@ -120,7 +120,7 @@ def test_a_selection_request_is_played_greedily_with_its_weights_on_its_seeds():
     assert first.policy_version == second.policy_version == 7 and after.policy_version == 9
     assert actor.scorings == 1
     for msg, seed in ((first, 500), (second, 501)):  # what the learner's greedy_return plays on that seed
-        from learner.selection import greedy_return
+        from lanebus.learner.selection import greedy_return
 
         assert msg.episode_return == greedy_return(make_env(EnvConfig(id="CartPole-v1")), scored, seed)
         assert (rollout_arrays(msg)["log_probs"] == 0.0).all()

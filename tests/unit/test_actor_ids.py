@@ -1,7 +1,7 @@
 """The coordinator's actor ids: free ones handed out lowest first, held while an actor is up, freed when it
 leaves or when one handed out never came up, and a refusal that says why."""
 
-from deploy.coordinator import ActorIds
+from lanebus.deploy.launch.coordinator import ActorIds
 
 
 class Clock:

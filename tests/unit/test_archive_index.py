@@ -2,9 +2,9 @@
 
 import pytest
 
-from common import keys, wire
-from common.archive import ArchiveWriter
-from common.archive_index import (
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter
+from lanebus.common.archive.pieces import (
     PieceLog,
     archive_base,
     archive_pieces,
@@ -14,9 +14,9 @@ from common.archive_index import (
     piece_path,
     read_archive,
 )
-from common.config import RecordConfig, RunConfig
-from common.options import ConfigError
-from deploy.cli import build_parser
+from lanebus.common.config import RecordConfig, RunConfig
+from lanebus.common.config.options import ConfigError
+from lanebus.deploy.cli.commands import build_parser
 
 
 def _metrics(i: int) -> bytes:

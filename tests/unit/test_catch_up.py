@@ -4,12 +4,12 @@ twice, and versions go on above the archive's newest."""
 
 import numpy as np
 
-from common import keys, wire
-from common.archive import ArchiveWriter
-from common.validation import RolloutLimits
-from common.weights import to_message
-from learner.catch_up import CatchUp
-from learner.ingest import RolloutIngest
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter
+from lanebus.common.bus.validation import RolloutLimits
+from lanebus.common.bus.weights import to_message
+from lanebus.learner.catch_up import CatchUp
+from lanebus.learner.ingest import RolloutIngest
 
 RUN = "cu"
 

@@ -3,12 +3,12 @@ episode is played or any run folder is made."""
 
 import pytest
 
-from common.config import EnvConfig, RunConfig
-from common.networks import q_network
-from common.options import to_dict
-from common.run_folder import RunFolder, RunFolderError
-from common.weights import save_checkpoint
-from deploy.cli import main
+from lanebus.common.config import EnvConfig, RunConfig
+from lanebus.common.networks import q_network
+from lanebus.common.config.options import to_dict
+from lanebus.common.archive.run_folder import RunFolder, RunFolderError
+from lanebus.common.bus.weights import save_checkpoint
+from lanebus.deploy.cli.commands import main
 
 
 def _fails(argv, capsys) -> str:

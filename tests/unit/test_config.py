@@ -1,8 +1,8 @@
 import pytest
 
-from common.config import RunConfig
-from common.options import ConfigError, from_dict, overrides_from_args
-from deploy.cli import build_parser, resolve_config
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import ConfigError, from_dict, overrides_from_args
+from lanebus.deploy.cli.commands import build_parser, resolve_config
 
 
 def test_flags_override_the_toml_file_which_overrides_defaults(tmp_path):
@@ -69,7 +69,7 @@ def test_inf_nan_and_booleans_are_no_numbers():
     with pytest.raises(ConfigError, match=r"^--dqn\.lr: expected float, got False"):
         from_dict(RunConfig, {"dqn": {"lr": False}})
     # inf stays valid where it is the default: replay's --end (inf: at the archive's last message)
-    from deploy.replay import ReplayConfig
+    from lanebus.deploy.archive.replay import ReplayConfig
     args = build_parser().parse_args(["replay", "a.mcap", "--end", "inf"])
     assert from_dict(ReplayConfig, overrides_from_args(args)).end == float("inf")
     with pytest.raises(ConfigError, match=r"^--end: expected a finite number, got 'nan'"):

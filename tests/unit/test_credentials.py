@@ -8,7 +8,7 @@ import os
 import pytest
 from conftest import credentials_of_a_dead_launcher
 
-from common.credentials import RUN_IDENTITIES, RunCredentials, remove_stale
+from lanebus.common.bus.credentials import RUN_IDENTITIES, RunCredentials, remove_stale
 
 EP = "tcp/127.0.0.1:7999"
 

@@ -1,7 +1,7 @@
-"""How often the learner's credit goes out (learner.main.credit_due): a changed one at most every
+"""How often the learner's credit goes out (lanebus.learner.role.credit_due): a changed one at most every
 CREDIT_EVERY_S, any one at least every CREDIT_REPEAT_S."""
 
-from learner.main import CREDIT_EVERY_S, CREDIT_REPEAT_S, credit_due
+from lanebus.learner.role import CREDIT_EVERY_S, CREDIT_REPEAT_S, credit_due
 
 
 def test_a_changed_credit_goes_at_the_fast_cadence_and_any_credit_is_repeated():

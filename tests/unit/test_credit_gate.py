@@ -3,8 +3,8 @@
 import threading
 import time
 
-from actors.main import CreditGate
-from common import wire
+from lanebus.actors.rollout.role import CreditGate
+from lanebus.common.bus import wire
 
 
 def _wait_in_thread(gate: CreditGate, stop: threading.Event) -> threading.Thread:

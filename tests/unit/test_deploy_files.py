@@ -1,4 +1,4 @@
-"""The deploy files parse and say what a user needs: the Zenoh configs are what common/access.py makes, the compose
+"""The deploy files parse and say what a user needs: the Zenoh configs are what common/bus/access.py makes, the compose
 file follows the compose spec and its actor service scales, every Kubernetes manifest passes the Kubernetes schema
 (strict), selectors select, every command is a real `lanebus` subcommand with real flags, and the image pins
 torch's CPU build. No container runtime is needed (the router files are started for real in
@@ -16,9 +16,9 @@ import kubernetes_validate
 import pytest
 import yaml
 
-from common.access import DEPLOY_IDENTITIES
-from deploy.cli import ROLES, build_parser
-from deploy.zenoh_configs import CONFIGMAP, ZENOH_DIR, config_files, configmap
+from lanebus.common.bus.access import DEPLOY_IDENTITIES
+from lanebus.deploy.cli.commands import ROLES, build_parser
+from lanebus.deploy.launch.zenoh_configs import CONFIGMAP, ZENOH_DIR, config_files, configmap
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
@@ -34,7 +34,7 @@ def _k8s_docs() -> list[tuple[str, dict]]:
 
 
 def _compose() -> dict:
-    return yaml.safe_load((DEPLOY / "compose.yaml").read_text())
+    return yaml.safe_load((DEPLOY / "docker" / "compose.yaml").read_text())
 
 
 def _check_command(args: list[str]) -> None:
@@ -48,7 +48,7 @@ def test_the_shipped_zenoh_configs_are_what_the_access_control_function_makes():
     made = config_files()
     assert {p.name for p in ZENOH_DIR.glob("*.json5")} == set(made)
     for name, text in made.items():
-        assert (ZENOH_DIR / name).read_text() == text, f"{name} drifted: run python -m deploy.zenoh_configs"
+        assert (ZENOH_DIR / name).read_text() == text, f"{name} drifted: run python -m lanebus.deploy.launch.zenoh_configs"
     assert CONFIGMAP.read_text() == configmap()
     assert yaml.safe_load(CONFIGMAP.read_text())["data"] == made
     assert {f"client-{i}.json5" for i in DEPLOY_IDENTITIES} <= set(made)
@@ -75,7 +75,7 @@ def test_the_compose_file_follows_the_compose_spec_and_its_actors_scale():
         if name != "router":
             run = service["command"][service["command"].index("--run") + 1]
             assert run == "${LANEBUS_RUN:-compose}", name  # one run name for every service
-    assert compose["x-lanebus"]["build"] == {"context": "..", "dockerfile": "deploy/Dockerfile"}
+    assert compose["x-lanebus"]["build"] == {"context": "../..", "dockerfile": "deploy/docker/Dockerfile"}
 
 
 def test_every_kubernetes_manifest_passes_the_kubernetes_schema():
@@ -129,7 +129,7 @@ def test_kubernetes_selectors_select_and_every_reference_exists():
 
 
 def test_the_image_pins_torchs_cpu_build_and_runs_as_a_user():
-    lines = [ln.strip() for ln in (DEPLOY / "Dockerfile").read_text().splitlines() if ln.strip()
+    lines = [ln.strip() for ln in (DEPLOY / "docker" / "Dockerfile").read_text().splitlines() if ln.strip()
              and not ln.strip().startswith("#")]
     assert lines[0] == "FROM python:3.12-slim"
     torch = next(i for i, ln in enumerate(lines) if "torch==" in ln)
@@ -151,8 +151,8 @@ def test_the_image_pins_torchs_cpu_build_and_runs_as_a_user():
 def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
     """A recipe the README points at must still parse into a RunConfig (no key renamed under it) and say
     its own command line."""
-    from common.config import RunConfig
-    from common.options import from_dict, load_toml
+    from lanebus.common.config import RunConfig
+    from lanebus.common.config.options import from_dict, load_toml
 
     cfg = from_dict(RunConfig, load_toml(path))
     assert f"lanebus train --config deploy/configs/{path.name}" in path.read_text()
@@ -166,8 +166,8 @@ def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
                                       "--ppo.entropy-coef", "0.1"])])
 def test_the_guarded_recipes_are_the_commands_their_figures_were_measured_with(guarded, base, monkeypatch):
     """README's guard table was measured with `base`; the shipped recipe must resolve to the same run config."""
-    from common.options import to_dict
-    from deploy.cli import build_parser, resolve_config
+    from lanebus.common.config.options import to_dict
+    from lanebus.deploy.cli.commands import build_parser, resolve_config
 
     monkeypatch.chdir(Path(__file__).parents[2])
     parser = build_parser()

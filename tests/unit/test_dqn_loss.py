@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import DQNConfig
-from learner.dqn import QNetworks, insert_limit, td_loss, td_target, td_target_array, updates_due
-from learner.replay import Batch
+from lanebus.common.config import DQNConfig
+from lanebus.learner.dqn.trainer import QNetworks, insert_limit, td_loss, td_target, td_target_array, updates_due
+from lanebus.learner.dqn.replay_buffer import Batch
 
 
 def test_td_target_masks_terminal_states_only():

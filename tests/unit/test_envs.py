@@ -2,8 +2,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from common.config import EnvConfig
-from common.envs import LANE_SWITCH_ID, env_spec, make_env, stay_action
+from lanebus.common.config import EnvConfig
+from lanebus.common.envs.factory import LANE_SWITCH_ID, env_spec, make_env, stay_action
 
 
 def test_lane_switch_is_a_registered_gymnasium_id_with_lateral_actions():

@@ -8,13 +8,13 @@ from highway_env.envs.common.observation import KinematicObservation
 from highway_env.road.road import Road
 from highway_env.vehicle.behavior import IDMVehicle
 
-from actors.expert import LaneSwitchExpert
-from common.config import ConfigError, EnvConfig
-from common.envs import make_env, stay_action
-from common.fast_observation import FastKinematicObservation
-from common.fast_road import FastRoad, fast_network
-from common.fast_vehicles import FastIDMVehicle
-from common.options import from_dict
+from lanebus.actors.evaluation.expert import LaneSwitchExpert
+from lanebus.common.config import ConfigError, EnvConfig
+from lanebus.common.envs.factory import make_env, stay_action
+from lanebus.common.envs.fast_observation import FastKinematicObservation
+from lanebus.common.envs.fast_road import FastRoad, fast_network
+from lanebus.common.envs.fast_vehicles import FastIDMVehicle
+from lanebus.common.config.options import from_dict
 
 
 def _cars(env) -> list[tuple]:

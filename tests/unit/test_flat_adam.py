@@ -1,14 +1,14 @@
-"""FlatAdam (learner/flat_adam.py) against torch.optim.Adam, and QNetworks' flat path against torch's Adam path."""
+"""FlatAdam (learner/dqn/flat_adam.py) against torch.optim.Adam, and QNetworks' flat path against torch's Adam path."""
 
 import numpy as np
 import pytest
 import torch
 
-from common.config import DQNConfig
-from learner.dqn import QNetworks
-from learner.flat_adam import FlatAdam, flatten_parameters
-from learner.replay import Batch
-from learner.resume import ResumeState
+from lanebus.common.config import DQNConfig
+from lanebus.learner.dqn.trainer import QNetworks
+from lanebus.learner.dqn.flat_adam import FlatAdam, flatten_parameters
+from lanebus.learner.dqn.replay_buffer import Batch
+from lanebus.learner.resume import ResumeState
 
 
 def _nets(seed=0):

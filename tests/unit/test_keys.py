@@ -1,6 +1,6 @@
 import pytest
 
-from common import keys
+from lanebus.common.bus import keys
 
 
 def test_keys_live_under_the_run_and_name_their_type():

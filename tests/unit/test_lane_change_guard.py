@@ -4,8 +4,8 @@ policy's failures on lane switching were, by a look at them), and lets every oth
 
 import pytest
 
-from common.config import ConfigError, EnvConfig
-from common.envs import crashed, make_env
+from lanebus.common.config import ConfigError, EnvConfig
+from lanebus.common.envs.factory import crashed, make_env
 
 
 def _beside(guard: float, behind: float, sim: str = "fast", beyond: bool = False):
@@ -68,8 +68,8 @@ def test_the_guard_is_on_by_default_and_only_for_the_cruise_controlled_ego():
 
 
 def test_the_guard_never_refuses_the_experts_changes():
-    from actors.evaluate import play_episode
-    from actors.expert import LaneSwitchExpert
+    from lanebus.actors.evaluation.evaluate import play_episode
+    from lanebus.actors.evaluation.expert import LaneSwitchExpert
 
     plain, guarded = make_env(EnvConfig(guard_gap_m=0.0)), make_env(EnvConfig(guard_gap_m=2.0))
     for seed in (10_000, 10_001, 10_002):

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from actors.evaluate import play_episode, summarize
-from actors.expert import LaneSwitchExpert
-from actors.policies import ConstantPolicy
-from common.config import ConfigError, EnvConfig
-from common.envs import make_env, stay_action
-from common.lane_switch import (DEFAULT_TRAFFIC_SPEEDS, PRIMITIVES, gap_feature, lane_switch_reward,
+from lanebus.actors.evaluation.evaluate import play_episode, summarize
+from lanebus.actors.evaluation.expert import LaneSwitchExpert
+from lanebus.actors.rollout.policies import ConstantPolicy
+from lanebus.common.config import ConfigError, EnvConfig
+from lanebus.common.envs.factory import make_env, stay_action
+from lanebus.common.envs.lane_switch import (DEFAULT_TRAFFIC_SPEEDS, PRIMITIVES, gap_feature, lane_switch_reward,
                                  sample_preferred_speeds)
 
 

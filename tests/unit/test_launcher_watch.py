@@ -3,8 +3,8 @@ disagree is refused (a WireError the Bus counts), never kept; NaN or inf ("not m
 
 import pytest
 
-from common import wire
-from deploy.launcher import _Watch
+from lanebus.common.bus import wire
+from lanebus.deploy.launch.launcher import _Watch
 
 
 def test_the_launcher_keeps_only_metrics_it_can_use():

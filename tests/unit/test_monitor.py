@@ -6,11 +6,11 @@ import math
 
 from rich.console import Console
 
-from common import keys, wire
-from common.config import BusConfig
-from common.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
-from deploy.monitor import QUIET_S, MonitorState, monitor_credential
-from deploy.monitor_view import plot_curve, render
+from lanebus.common.bus import keys, wire
+from lanebus.common.config import BusConfig
+from lanebus.common.bus.credentials import ROLE_CREDENTIALS_ENV, RunCredentials
+from lanebus.deploy.observe.monitor import QUIET_S, MonitorState, monitor_credential
+from lanebus.deploy.observe.monitor_view import plot_curve, render
 
 RUN = "mon"
 

@@ -1,14 +1,14 @@
-"""The actors' numpy forward of one observation (common.networks.OneObservation) against torch's."""
+"""The actors' numpy forward of one observation (lanebus.common.networks.OneObservation) against torch's."""
 
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
-from actors.exploration import Constant
-from actors.policies import EpsilonGreedyPolicy, SoftmaxPolicy
-from common import perturbation
-from common.networks import OneObservation, mlp, policy_network, q_network
+from lanebus.actors.rollout.exploration import Constant
+from lanebus.actors.rollout.policies import EpsilonGreedyPolicy, SoftmaxPolicy
+from lanebus.common import perturbation
+from lanebus.common.networks import OneObservation, mlp, policy_network, q_network
 
 
 def torch_forward(net, obs):

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import torch
 
-from common import keys, wire
-from common.archive import ArchiveWriter
-from learner.dqn import cql_penalty
-from learner.offline import load_rollouts
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter
+from lanebus.learner.dqn.trainer import cql_penalty
+from lanebus.learner.dqn.offline import load_rollouts
 
 
 def test_cql_penalty_is_logsumexp_minus_the_data_action():

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 
-from actors.evaluate import Episode, EvalResult, compare, evaluate_run, format_eval, paired, summarize
-from common.config import RunConfig
-from common.options import from_dict
+from lanebus.actors.evaluation.evaluate import Episode, EvalResult, compare, evaluate_run, format_eval, paired, summarize
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import from_dict
 
 
 def _episodes(returns) -> list[Episode]:

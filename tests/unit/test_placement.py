@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from common.config import ConfigError, HostConfig, format_cores, parse_cores
-from deploy.placement import default_actor_count, plan_cores
+from lanebus.common.config import ConfigError, HostConfig, format_cores, parse_cores
+from lanebus.deploy.launch.placement import default_actor_count, plan_cores
 
 ALLOWED = sorted(os.sched_getaffinity(0))
 
@@ -76,7 +76,7 @@ def test_roles_default_to_all_three():
 
 
 def test_help_explains_cores_roles_and_the_wait(capsys):
-    from deploy.cli import build_parser
+    from lanebus.deploy.cli.commands import build_parser
 
     for verb, shown, hidden in [("train", ("--cores", "--roles", "--wait-s"), ()),
                                 ("actor", ("--cores", "--wait-s", "--id"), ("--roles STR",)),
@@ -88,8 +88,8 @@ def test_help_explains_cores_roles_and_the_wait(capsys):
 
 
 def test_how_many_actors_a_run_has_and_how_many_start_here():
-    from common.config import RunConfig
-    from deploy.launcher import _local_actors
+    from lanebus.common.config import RunConfig
+    from lanebus.deploy.launch.launcher import _local_actors
 
     cfg, here = _local_actors(RunConfig(actor_ids=4), HostConfig(roles="learner,recorder"))
     assert (cfg.actors, here) == (4, 0)  # all join from elsewhere: the run's schedule counts --actor-ids

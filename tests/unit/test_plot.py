@@ -7,11 +7,11 @@ import json
 import pytest
 from PIL import Image
 
-from common import keys, wire
-from common.archive import ArchiveWriter
-from common.run_folder import ARCHIVE_NAME
-from deploy.cli import main
-from deploy.plot import PlotError, load_run, plot_archives, run_labels
+from lanebus.common.bus import keys, wire
+from lanebus.common.archive.mcap_file import ArchiveWriter
+from lanebus.common.archive.run_folder import ARCHIVE_NAME
+from lanebus.deploy.cli.commands import main
+from lanebus.deploy.observe.plot import PlotError, load_run, plot_archives, run_labels
 
 T0 = 1_765_000_000_000_000_000  # ns
 

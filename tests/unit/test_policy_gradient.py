@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from common import wire
-from common.config import OnPolicyConfig, PPOConfig, ReinforceConfig
-from learner.onpolicy import EpisodeAssembler, Freshness
-from learner.ppo import PPOTrainer, ppo_clip_loss
-from learner.reinforce import ReinforceTrainer, reinforce_loss
-from learner.returns import gae, returns_to_go, truncated_ratios
+from lanebus.common.bus import wire
+from lanebus.common.config import OnPolicyConfig, PPOConfig, ReinforceConfig
+from lanebus.learner.policy_gradient.onpolicy import EpisodeAssembler, Freshness
+from lanebus.learner.policy_gradient.ppo import PPOTrainer, ppo_clip_loss
+from lanebus.learner.policy_gradient.reinforce import ReinforceTrainer, reinforce_loss
+from lanebus.learner.policy_gradient.returns import gae, returns_to_go, truncated_ratios
 
 
 def test_return_to_go_by_hand():

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import DQNConfig
-from common.networks import q_network
-from learner.dqn import DQNTrainer, td_loss, td_target
-from learner.prioritized import PRIORITY_EPS, PrioritizedReplay, PrioritySums
-from learner.td_grad import TDGradient
+from lanebus.common.config import DQNConfig
+from lanebus.common.networks import q_network
+from lanebus.learner.dqn.trainer import DQNTrainer, td_loss, td_target
+from lanebus.learner.dqn.prioritized import PRIORITY_EPS, PrioritizedReplay, PrioritySums
+from lanebus.learner.dqn.td_grad import TDGradient
 
 
 def test_priority_sums_find_prefixes_by_hand_within_and_across_blocks():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from learner.replay import ReplayBuffer
+from lanebus.learner.dqn.replay_buffer import ReplayBuffer
 
 
 def _piece(start, t, dim=2):

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import DQNConfig
-from learner.dqn import DQNTrainer
-from learner.resume import ResumeError, ResumeState
+from lanebus.common.config import DQNConfig
+from lanebus.learner.dqn.trainer import DQNTrainer
+from lanebus.learner.resume import ResumeError, ResumeState
 
 
 def _trainer(seed=0):
@@ -63,10 +63,10 @@ def test_a_broken_resume_file_is_a_clear_error(tmp_path):
 
 
 def test_train_resume_with_flags_that_change_the_network_is_refused_before_the_folder_is_touched(tmp_path):
-    from common.config import EnvConfig, RunConfig
-    from common.options import dumps_json
-    from deploy.launcher import RunFailed, train
-    from learner.algorithm import make_trainer
+    from lanebus.common.config import EnvConfig, RunConfig
+    from lanebus.common.config.options import dumps_json
+    from lanebus.deploy.launch.launcher import RunFailed, train
+    from lanebus.learner.trainers import make_trainer
 
     cfg = RunConfig(env=EnvConfig(id="CartPole-v1"), dqn=DQNConfig(hidden=(32, 32)))
     state = ResumeState()

@@ -5,14 +5,14 @@ from pathlib import Path
 
 import pytest
 
-import common
+from lanebus.common import bus
 
 grpc_tools = pytest.importorskip("grpc_tools.protoc")
 
 
 def test_generated_code_matches_the_proto(tmp_path):
-    src = Path(common.__file__).parent
+    src = Path(bus.__file__).parent
     shutil.copy(src / "lanebus.proto", tmp_path / "lanebus.proto")
     assert grpc_tools.main(["protoc", f"-I{tmp_path}", f"--python_out={tmp_path}", str(tmp_path / "lanebus.proto")]) == 0
     assert (tmp_path / "lanebus_pb2.py").read_text() == (src / "lanebus_pb2.py").read_text(), \
-        "common/lanebus_pb2.py is stale: run python -m grpc_tools.protoc -Icommon --python_out=common common/lanebus.proto"
+        "common/bus/lanebus_pb2.py is stale: run python -m grpc_tools.protoc -Icommon/bus --python_out=common/bus common/bus/lanebus.proto"

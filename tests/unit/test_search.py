@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from common import perturbation, wire
-from common.config import ConfigError, SearchConfig
-from common.networks import policy_network
-from learner.fitness_inbox import FitnessInbox
-from learner.search_rules import centered_ranks, es_coefficients, hillclimb_coefficients
+from lanebus.common import perturbation
+from lanebus.common.bus import wire
+from lanebus.common.config import ConfigError, SearchConfig
+from lanebus.common.networks import policy_network
+from lanebus.learner.search.fitness_inbox import FitnessInbox
+from lanebus.learner.search.rules import centered_ranks, es_coefficients, hillclimb_coefficients
 
 NAN = math.nan
 
@@ -88,8 +89,9 @@ def test_advance_applies_decay_then_coefficients():
 
 _ACTOR_SIDE = """
 import sys, torch
-from common import perturbation, wire
-from common.networks import policy_network
+from lanebus.common import perturbation
+from lanebus.common.bus import wire
+from lanebus.common.networks import policy_network
 torch.manual_seed(3)
 theta = perturbation.flatten(policy_network((4,), 2, (16,)))
 for line in sys.stdin.read().split():
@@ -174,11 +176,11 @@ def test_search_config_rejects_an_empty_population():
 
 
 def test_a_search_actor_scores_a_candidate_over_its_seeds():
-    from actors.evaluate import play_episode
-    from actors.policies import ConstantPolicy
-    from actors.search import score
-    from common.config import EnvConfig
-    from common.envs import make_env
+    from lanebus.actors.evaluation.evaluate import play_episode
+    from lanebus.actors.rollout.policies import ConstantPolicy
+    from lanebus.actors.search import score
+    from lanebus.common.config import EnvConfig
+    from lanebus.common.envs.factory import make_env
 
     env = make_env(EnvConfig(id="CartPole-v1"))
     mean, steps, crashed = score(env, ConstantPolicy(0), [3, 4])

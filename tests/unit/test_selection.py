@@ -1,9 +1,9 @@
 import torch
 
-from common.config import EnvConfig, EvalConfig
-from common.envs import make_env
-from common.networks import q_network
-from learner.selection import BestWeights
+from lanebus.common.config import EnvConfig, EvalConfig
+from lanebus.common.envs.factory import make_env
+from lanebus.common.networks import q_network
+from lanebus.learner.selection import BestWeights
 
 
 def _linear(weights_right: list[float]) -> torch.nn.Module:
@@ -49,8 +49,8 @@ def test_selection_is_on_by_default_and_off_with_zero():
 def test_actor_scores_one_request_at_a_time_and_only_what_was_asked():
     from types import SimpleNamespace
 
-    from common.config import EvalConfig
-    from learner.selection import ActorScores, BestWeights
+    from lanebus.common.config import EvalConfig
+    from lanebus.learner.selection import ActorScores, BestWeights
 
     cfg = EvalConfig(select_every=100, select_episodes=2)
     best = BestWeights(None, cfg)
@@ -85,7 +85,7 @@ def test_at_the_budget_the_learner_plays_the_open_request_and_later_pieces_chang
     weights it was asked with, so the best kept is the best of every scoring asked for."""
     from types import SimpleNamespace
 
-    from learner.selection import SELECTION_SEED, ActorScores, greedy_return
+    from lanebus.learner.selection import SELECTION_SEED, ActorScores, greedy_return
 
     env = make_env(EnvConfig(id="CartPole-v1"))
     cfg = EvalConfig(select_every=10, select_episodes=2)

@@ -1,4 +1,4 @@
-"""The hand-written TD gradient (learner/td_grad.py) against autograd on the same networks and batches."""
+"""The hand-written TD gradient (learner/dqn/td_grad.py) against autograd on the same networks and batches."""
 
 import copy
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import DQNConfig
-from common.networks import q_network
-from learner.dqn import QNetworks, clip_grad_norm, td_loss, td_target
-from learner.replay import Batch
-from learner.td_grad import TDGradient, layers_of
+from lanebus.common.config import DQNConfig
+from lanebus.common.networks import q_network
+from lanebus.learner.dqn.trainer import QNetworks, clip_grad_norm, td_loss, td_target
+from lanebus.learner.dqn.replay_buffer import Batch
+from lanebus.learner.dqn.td_grad import TDGradient, layers_of
 
 
 def _batch(rng, n=32, obs_shape=(5, 5), n_actions=3) -> Batch:
@@ -126,7 +126,7 @@ def test_update_many_takes_the_steps_update_takes_one_by_one(dueling, double):
 def test_trainer_draws_the_batches_and_bumps_the_versions_of_one_by_one():
     """DQNTrainer.train hands uniform replay's batches over together: the same draws, weights and versions
     as drawing and stepping one at a time."""
-    from learner.dqn import DQNTrainer
+    from lanebus.learner.dqn.trainer import DQNTrainer
 
     cfg = DQNConfig(hidden=(32,), learning_starts=10, target_update_interval=7, weights_every=5)
     trainer = DQNTrainer((5, 5), 3, cfg, seed=3)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from common import wire
-from common.wire import WireError
+from lanebus.common.bus import wire
+from lanebus.common.bus.wire import WireError
 
 
 def _rollout(t=3, obs_shape=(5, 5)):

@@ -1,0 +1,6 @@
+"""Judging a policy: fixed seeds, every reference beside it, and a video of it driving.
+
+    evaluate   the evaluation table: the greedy policy and the references on the same seeds, paired
+    expert     the rule-based lane-switching expert (gap acceptance over the cruise control)
+    video      one episode rendered into an animated GIF
+"""

@@ -1,0 +1,295 @@
+"""Evaluation over fixed seeds: the trained greedy policy beside every reference, on the same episodes.
+
+The references of lane switching are uniform random, each constant policy
+(always-left, always-stay, always-right) and the rule-based expert
+(actors/evaluation/expert.py); any other env gets random and one constant policy per
+action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
+Episodes run in a pool of processes (one torch thread each), and the
+references' results are cached per env config, seeds and code (they do not
+depend on training), so a run pays only for its own policy.
+
+    results = evaluate_run(cfg, "runs/local-.../checkpoint.safetensors")
+    print(format_eval(results))
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lanebus.actors.rollout.policies import ConstantPolicy, EnvMasked, RandomPolicy, behaviour_policy
+from lanebus.common.config import RunConfig
+from lanebus.common.envs.factory import crashed, env_spec, make_env
+from lanebus.common.config.options import from_dict, to_dict
+from lanebus.common.bus.weights import load_checkpoint
+
+__all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
+           "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]
+
+
+EVAL_PROTOCOL = 2  # bump when how an episode is played or scored changes: it invalidates cached references
+
+
+@dataclass(frozen=True)
+class Episode:
+    ret: float
+    length: int
+    crashed: bool
+    mean_speed: float  # [m/s] mean over decision steps of the ego's speed; nan for envs without one
+    lane_changes: int
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    policy: str
+    episodes: int
+    mean_return: float
+    std_return: float
+    stderr_return: float  # std / sqrt(episodes - 1): the standard error of the mean return
+    crash_rate: float
+    mean_speed: float
+    lane_changes: float  # per episode
+    mean_length: float
+    returns: tuple[float, ...] = ()  # per episode, in seed order: lets two policies be compared seed by seed
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def play_episode(env, policy, seed: int) -> Episode:
+    """One episode reset with ``seed``."""
+    obs, _ = env.reset(seed=seed)
+    total, length, done, info, speeds, changes = 0.0, 0, False, {}, [], 0
+    while not done:
+        action, _ = policy.select_action(np.asarray(obs, dtype=np.float32))
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        length += 1
+        if "speed" in info:
+            speeds.append(float(info["speed"]))
+        changes += int(bool(info.get("lane_change", False)))
+        done = terminated or truncated
+    return Episode(total, length, crashed(info), float(np.mean(speeds)) if speeds else math.nan, changes)
+
+
+def _stderr(x: np.ndarray) -> float:
+    """std / sqrt(n - 1) with the population std: the standard error of the mean of ``x``."""
+    return float(x.std() / math.sqrt(max(len(x) - 1, 1)))
+
+
+def summarize(name: str, episodes: list[Episode]) -> EvalResult:
+    r = np.asarray([e.ret for e in episodes])
+    return EvalResult(name, len(r), float(r.mean()), float(r.std()), _stderr(r),
+                      float(np.mean([e.crashed for e in episodes])),
+                      float(np.mean([e.mean_speed for e in episodes])),
+                      float(np.mean([e.lane_changes for e in episodes])),
+                      float(np.mean([e.length for e in episodes])), tuple(float(x) for x in r))
+
+
+def greedy_policy(cfg: RunConfig, state: dict, env):
+    """The run's greedy policy with the network weights ``state`` (masked as it trained, env.mask_no_ops)."""
+    obs_shape, n_actions = env_spec(env)
+    policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.eval.seed, greedy=True)
+    policy.net.load_state_dict(state)
+    return EnvMasked(policy, env) if cfg.env.mask_no_ops else policy
+
+
+def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
+    return greedy_policy(cfg, load_checkpoint(path)[0], env)
+
+
+def check_checkpoint_fits(cfg: RunConfig, path: str | Path, env) -> None:
+    """ValueError, before any episode is played, if the network in ``path`` is not the one ``cfg`` builds for
+    ``env`` (another env's observations or actions, other hidden sizes or another algo's network)."""
+    state, header = load_checkpoint(path)
+    obs_shape, n_actions = env_spec(env)
+    expected = behaviour_policy(cfg, obs_shape, n_actions, greedy=True).net.state_dict()
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    want = {k: tuple(v.shape) for k, v in expected.items()}
+    if got != want:
+        trained, algo = header.get("config", {}), header.get("algo", "?")
+        name = next((k for k in sorted(set(got) | set(want)) if got.get(k) != want.get(k)))
+        raise ValueError(
+            f"checkpoint {str(path)!r} holds a {algo} network trained on {trained.get('env', {}).get('id', '?')} "
+            f"(hidden sizes {trained.get(algo, {}).get('hidden', '?')}) that does not fit {cfg.algo} on {cfg.env.id} "
+            f"(observations {obs_shape}, {n_actions} actions): tensor {name!r} is {got.get(name, 'missing')} in the "
+            f"file, {want.get(name, 'not there')} here. Evaluate it without --env, --algo or hidden-size flags: "
+            f"its own config comes from its header")
+
+
+def reference_specs(env) -> list[tuple[str, tuple]]:
+    """(name, spec) of each reference policy for ``env``; specs are plain tuples a worker rebuilds."""
+    indexes = getattr(getattr(env.unwrapped, "action_type", None), "actions_indexes", None)
+    specs = [("random", ("random",))]
+    if indexes and "IDLE" in indexes:
+        for label, name in (("LANE_LEFT", "always-left"), ("IDLE", "always-stay"), ("LANE_RIGHT", "always-right")):
+            specs.append((name, ("constant", int(indexes[label]))))
+        specs.append(("expert", ("expert",)))
+    else:
+        specs += [(f"always-{a}", ("constant", a)) for a in range(env_spec(env)[1])]
+    return specs
+
+
+def _policy(spec: tuple, env, cfg: RunConfig, seed: int):
+    kind = spec[0]
+    if kind == "random":
+        return RandomPolicy(env_spec(env)[1], seed)  # reseeded per episode: results do not depend on chunking
+    if kind == "constant":
+        return ConstantPolicy(spec[1])
+    if kind == "expert":
+        from lanebus.actors.evaluation.expert import LaneSwitchExpert
+
+        return LaneSwitchExpert(env)
+    if kind == "trained":
+        return greedy_policy_from_checkpoint(cfg, spec[1], env)
+    raise ValueError(f"unknown policy spec {spec!r}")
+
+
+def policy_by_name(name: str, env, cfg: RunConfig, checkpoint: str | Path | None = None, seed: int = 0):
+    """'trained' (the checkpoint's greedy policy) or a reference by its table name: expert, always-stay, ..."""
+    if name == "trained":
+        return _policy(("trained", str(checkpoint)), env, cfg, seed)
+    specs = dict(reference_specs(env))
+    if name not in specs:
+        raise ValueError(f"policy {name!r} is not valid for {cfg.env.id}; choose one of {['trained', *specs]}")
+    return _policy(specs[name], env, cfg, seed)
+
+
+def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
+    """A worker's share: one policy on some seeds (rebuilt here from plain data)."""
+    import torch
+
+    torch.set_num_threads(1)
+    cfg_json, spec, seeds = job
+    cfg = from_dict(RunConfig, json.loads(cfg_json))
+    env = make_env(cfg.env)
+    fixed = None if spec[0] == "random" else _policy(spec, env, cfg, 0)  # random is reseeded per episode
+    out = [asdict(play_episode(env, fixed or _policy(spec, env, cfg, s), s)) for s in seeds]
+    env.close()
+    return out
+
+
+def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) -> Path:
+    from lanebus.actors.evaluation import expert
+    from lanebus.actors.rollout import policies
+    from lanebus.common.envs import factory, lane_safety, lane_switch
+
+    # the code the references' driving depends on, and this module's protocol (how an episode is scored)
+    code = b"".join(Path(m.__file__).read_bytes() for m in (expert, policies, lane_switch, factory, lane_safety))
+    code += f"protocol {EVAL_PROTOCOL}".encode()
+    # what the policy observes does not change how the references drive: one cache for every observation
+    env = {k: v for k, v in to_dict(cfg.env).items() if k not in ("observation", "vehicles")}
+    key = json.dumps({"env": env, "seeds": seeds, "names": names}, sort_keys=True).encode()
+    return Path(cfg.out) / ".references" / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
+
+
+def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
+    if processes <= 1:
+        results = []
+        for job in jobs:
+            results.append(_play_chunk(job))
+            progress(len(job[2]))
+        return results
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        results = []
+        for job, res in zip(jobs, pool.imap(_play_chunk, jobs)):
+            results.append(res)
+            progress(len(job[2]))
+        return results
+
+
+def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool = False, processes: int = 0,
+                 cache: bool = True) -> list[EvalResult]:
+    """The trained greedy policy (if ``checkpoint``) and every reference, on seeds eval.seed + k.
+
+    ``processes``: worker processes (0: one per core, at most 8); ``progress``: show a progress bar.
+    """
+    processes = processes or min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+    env = make_env(cfg.env)
+    refs = reference_specs(env)
+    env.close()
+    seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
+    cache_path = _reference_cache_path(cfg, seeds, [n for n, _ in refs])
+    cached = json.loads(cache_path.read_text()) if cache and cache_path.is_file() else None
+    policies = ([(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)))] if checkpoint else []) \
+        + ([] if cached else refs)
+    chunk = max(1, math.ceil(len(seeds) / max(1, processes)))
+    cfg_json = json.dumps(to_dict(cfg))
+    bar = tqdm(total=len(seeds) * (len(policies) + (len(refs) if cached else 0)), unit="ep", desc="eval",
+               disable=not progress, dynamic_ncols=True)
+    labelled = [(name, (cfg_json, spec, seeds[i:i + chunk])) for name, spec in policies
+                for i in range(0, len(seeds), chunk)]
+    if cached:
+        bar.update(len(seeds) * len(refs))  # the cached references count as done
+    per_policy: dict[str, list[Episode]] = {}
+    with bar:
+        for (name, _), played in zip(labelled, _run_jobs([job for _, job in labelled], processes, bar.update)):
+            per_policy.setdefault(name, []).extend(Episode(**e) for e in played)
+    results = [summarize(name, per_policy[name]) for name, _ in policies]
+    if cached:
+        results += [EvalResult(**r) for r in cached]
+    elif cache:
+        cache_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps([r.as_dict() for r in results if r.policy in dict(refs)], indent=1))
+        tmp.replace(cache_path)
+    return results
+
+
+def paired(a: EvalResult, b: EvalResult) -> bool:
+    """Whether ``a`` and ``b`` carry per-episode returns of the same seeds (one evaluation), so differ seed by seed."""
+    return len(a.returns) == len(b.returns) == a.episodes == b.episodes > 1
+
+
+def compare(a: EvalResult, b: EvalResult, z: float = 2.0) -> tuple[float, float, str]:
+    """(mean return difference a - b, its standard error, 'beats' / 'below' beyond ``z`` of them, else 'ties').
+
+    Every policy of an evaluation plays the same seeds, so where both carry their per-episode returns the
+    standard error is that of the per-seed differences (a paired comparison: the traffic of a seed, which
+    moves every policy's return alike, cancels); otherwise the unpaired hypot of the two standard errors.
+    """
+    diff = a.mean_return - b.mean_return
+    if paired(a, b):
+        se = _stderr(np.asarray(a.returns) - np.asarray(b.returns))
+    else:
+        se = math.hypot(a.stderr_return, b.stderr_return)
+    return diff, se, "beats" if diff > z * se else ("below" if -diff > z * se else "ties")
+
+
+def beats(a: EvalResult, b: EvalResult, z: float = 2.0) -> bool:
+    """True when ``a``'s mean return is above ``b``'s by more than ``z`` standard errors of the difference."""
+    return compare(a, b, z)[2] == "beats"
+
+
+def format_eval(results: list[dict]) -> str:
+    """The evaluation table; the best constant policy is marked, and the trained policy set against it."""
+    constants = [r for r in results if r["policy"].startswith("always-")]
+    best_constant = max(constants, key=lambda r: r["mean_return"])["policy"] if constants else None
+    rows = [f"evaluation over {results[0]['episodes']} fixed seeds (mean ± std, ± standard error):",
+            f"{'policy':<18} {'mean return':>11} {'± std':>7} {'± s.e.':>7} {'crash rate':>10} "
+            f"{'speed m/s':>9} {'lane chg':>8} {'length':>7}"]
+    for r in results:
+        name = r["policy"] + (" *" if r["policy"] == best_constant else "")
+        speed = "-" if r["mean_speed"] != r["mean_speed"] else f"{r['mean_speed']:.2f}"
+        rows.append(f"{name:<18} {r['mean_return']:>11.2f} {r['std_return']:>7.2f} {r['stderr_return']:>7.2f} "
+                    f"{r['crash_rate']:>10.2f} {speed:>9} {r['lane_changes']:>8.1f} {r['mean_length']:>7.1f}")
+    if best_constant:
+        rows.append("* the best constant policy")
+    trained = [r for r in results if r["policy"].endswith("(greedy)")]
+    by_name = {r["policy"]: r for r in results}
+    for t in trained:
+        for ref in ("always-stay", best_constant, "expert"):
+            if ref in by_name:
+                a, b = EvalResult(**t), EvalResult(**by_name[ref])
+                diff, se, verdict = compare(a, b)
+                how = "paired s.e., seed by seed" if paired(a, b) else "s.e."
+                rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} ({how}) -> {verdict}")
+    return "\n".join(dict.fromkeys(rows))  # a reference named twice prints once
