@@ -3,22 +3,12 @@
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
 
 from lanebus.common.bus.session import Bus
 from lanebus.common.config import BusConfig
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers import free_port
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -47,29 +37,68 @@ def router(endpoint):
         yield bus_cfg
 
 
-def join_run_as_role(bus_cfg: BusConfig, run: str, role: str, ident: int = 0, token: bool = True,
-                     timeout: float = 60.0) -> Bus:
-    """A Bus into a run that `train()` is starting, as the run's ``role`` identity (what that role gets; a role
-    lanebus has no identity for, e.g. "intruder", gets the replay user's: an insider who may put experience and
-    metrics, never the learner's keys or control): waits until the launcher has written them and its router is up."""
-    from lanebus.common.bus.session import BusError
-    from lanebus.common.bus.credentials import RUN_IDENTITIES, RunCredentials
+# ---- Tiers, assigned here and nowhere else -------------------------------------------------------------------
+# `python -m pytest` (what CI runs) runs every test; `python -m pytest -m "not slow"` is the edit loop's quick tier,
+# in which no test starts a training run: the guard below fails a quick test that starts `lanebus train`, a learner,
+# an actor, `collect` or `learn` process, so a test that does must be listed here.
+SLOW = (
+    "tests/test_wheel_install.py",
+    "tests/actors/test_collect.py",
+    "tests/deploy/observe/test_monitor_terminal.py",
+    "tests/deploy/launch/test_multi_host.py",
+    "tests/deploy/launch/test_actor_restart.py",
+    "tests/deploy/launch/test_recorder_restart.py",
+    "tests/deploy/launch/test_resume_run.py",
+    "tests/deploy/launch/test_stalls.py",
+    "tests/deploy/launch/test_learner_restart.py",
+    "tests/system/test_lane_switch_learning.py",
+    "tests/system/test_policy_gradient_learning.py",
+    "tests/system/test_fuzz_bus.py",
+    "tests/system/test_offline_learning.py",
+    "tests/system/test_search_learning.py",
+    "tests/system/test_cartpole_learning.py",
+)
 
-    deadline = time.monotonic() + timeout
-    while True:
-        creds = RunCredentials.load(bus_cfg.connect, role if role in RUN_IDENTITIES else "replay")  # train() writes it first
-        try:
-            if creds is None:
-                raise BusError(f"no run on {bus_cfg.connect} yet")
-            return Bus(bus_cfg, run, role, ident, token=token, credentials=creds)
-        except BusError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+_TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}
 
 
-def credentials_of_a_dead_launcher(endpoint: str, run: str = "local") -> None:
-    """A real process writes a run's credential files for ``endpoint`` and dies without removing them, as a
-    launcher killed with SIGKILL does (into ``$LANEBUS_CREDENTIALS_DIR``)."""
-    code = f"import os; from lanebus.common.bus.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
-    subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], check=True, timeout=60)
+def _tier_slow(nodeid: str) -> bool:
+    return any(nodeid == s or nodeid.startswith(s + "::") or nodeid.startswith(s + "[") for s in SLOW)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if _tier_slow(item.nodeid):
+            item.add_marker(pytest.mark.slow)
+
+
+def _starts_a_training_run(args) -> str | None:
+    argv = [str(a) for a in (args if isinstance(args, (list, tuple)) else str(args).split())]
+    for i, a in enumerate(argv):
+        if a.endswith("lanebus.deploy.cli") or a.endswith("/lanebus"):
+            verb = next((x for x in argv[i + 1:] if not x.startswith("-")), "")
+            if verb in _TRAINING_VERBS:
+                return " ".join(argv[i:i + 4])
+    return None
+
+
+@pytest.fixture(autouse=True)
+def _quick_tier_starts_no_training_run(request, monkeypatch):
+    """A quick-tier test that starts a training run fails, naming the command: tier it slow in SLOW above."""
+    if request.node.get_closest_marker("slow"):
+        yield
+        return
+    import subprocess as sp
+
+    real = sp.Popen
+
+    class Guarded(real):
+        def __init__(self, args, *a, **kw):
+            started = _starts_a_training_run(args)
+            if started:
+                raise AssertionError(f"{request.node.nodeid} starts a training run ({started}) in the quick tier: "
+                                     "list it in SLOW in tests/conftest.py")
+            super().__init__(args, *a, **kw)
+
+    monkeypatch.setattr(sp, "Popen", Guarded)  # train() in the test's own process starts its roles through it too
+    yield

@@ -1,0 +1,42 @@
+"""Offline DQN (CQL) from the archive of a finished CartPole run, with no actor running, learns a policy far
+above random and the constant ones, and writes its own run folder (checkpoint, archive of what it did)."""
+
+import json
+import subprocess
+import sys
+
+from lanebus.common.archive.mcap_file import read_messages
+from tests.cartpole_run import start_run
+
+UPDATES = 36000  # 24000 scored 148.1 on one CI archive (2026-12-21), under the 150 below
+
+
+def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
+    online = start_run(tmp_path / "online", endpoint, "src")
+    _, err = online.communicate(timeout=600)
+    assert online.returncode == 0, err[-3000:]
+    (source,) = (tmp_path / "online").glob("src-*")
+    # 24000 updates and 10 evaluation episodes: the archive differs from run to run (asynchronous actors), and
+    # over five archives 6000 updates scored 139-466 on 20 episodes, 12000 updates 321-469; a CI run's archive
+    # then gave 120 at 12000 (216 at 18000, 281 at 24000, 408 at 36000; the learner is deterministic given
+    # the archive), and three more archives 375, 437, 478 at 12000 and 419, 436, 500 at 24000
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(source), "--offline.updates",
+                          str(UPDATES), "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-4000:]
+    (run_dir,) = (tmp_path / "offline").glob("src-offline-*")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    learner = summary["learner"]
+    assert learner["offline/method"] == "cql" and learner["offline/transitions"] >= 20000
+    trained, random_ = summary["eval"][0], summary["eval"][1]
+    assert random_["policy"] == "random"
+    print("offline cql:", trained["mean_return"], "online:", json.loads((source / "summary.json").read_text())["eval"][0]["mean_return"])
+    assert trained["mean_return"] >= 150, summary["eval"]  # random 22, constants 9.5
+    logged = [m for m in read_messages(run_dir / "archive.mcap") if m.type_name == "Metrics"]
+    assert len(logged) == UPDATES // 500 and (run_dir / "checkpoint.safetensors").is_file()
+
+
+def test_learn_names_a_missing_archive(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(tmp_path / "nothing")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "nothing" in res.stderr and "Traceback" not in res.stderr, res.stderr
