@@ -22,9 +22,9 @@ import threading
 import time
 
 from lanebus.common.bus import wire
+from lanebus.common.bus.role import Role
 from lanebus.common.bus.session import Bus
 from lanebus.common.bus.wire import WireError
-from lanebus.common.bus.role import Role
 
 __all__ = ["ActorRole", "fetch_weights"]
 

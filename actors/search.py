@@ -18,15 +18,15 @@ import time
 
 import numpy as np
 
+from lanebus.actors.actor_role import ActorRole, fetch_weights
 from lanebus.actors.evaluation.evaluate import play_episode
 from lanebus.actors.rollout.policies import EnvMasked, behaviour_policy
-from lanebus.actors.actor_role import ActorRole, fetch_weights
-from lanebus.common.bus import keys, wire
 from lanebus.common import perturbation
-from lanebus.common.config.algorithms import algorithm
-from lanebus.common.config import RunConfig, auto_actor_count
-from lanebus.common.envs.factory import env_spec, make_env
+from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import check_generation, check_weights
+from lanebus.common.config import RunConfig, auto_actor_count
+from lanebus.common.config.algorithms import algorithm
+from lanebus.common.envs.factory import env_spec, make_env
 
 __all__ = ["SearchActor", "LatestGeneration", "score"]
 

@@ -23,10 +23,10 @@ import numpy as np
 import torch
 
 from lanebus.actors.evaluation.evaluate import play_episode, policy_by_name, summarize
-from lanebus.common.config import RunConfig
-from lanebus.common.envs.factory import make_env
-from lanebus.common.config.options import from_dict
 from lanebus.common.bus.weights import load_checkpoint
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import from_dict
+from lanebus.common.envs.factory import make_env
 from lanebus.learner.resume import ResumeState
 
 # the acting network's name in each trainer's resume state (learner/dqn/trainer.py, learner/policy_gradient/onpolicy.py parts())

@@ -29,12 +29,12 @@ import numpy as np
 import torch
 
 from lanebus.actors.evaluation.evaluate import greedy_policy, policy_by_name
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.pieces import read_archive
-from lanebus.common.config import LANE_SWITCH_ID, RunConfig
-from lanebus.common.envs.factory import make_env
-from lanebus.common.config.options import from_dict
+from lanebus.common.bus import keys, wire
 from lanebus.common.bus.weights import from_message
+from lanebus.common.config import LANE_SWITCH_ID, RunConfig
+from lanebus.common.config.options import from_dict
+from lanebus.common.envs.factory import make_env
 
 
 def lane_share(cfg: RunConfig, name: str, checkpoint: Path | None, episodes: int, weights=None) -> dict:

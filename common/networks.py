@@ -97,7 +97,7 @@ class OneObservation:
     It knows the networks of this module (:func:`mlp` and :class:`DuelingQ`); any other network runs
     through torch. The weights are read from the module at every call, so loads of any kind (
     ``load_state_dict``, ES's ``vector_to_parameters``) are always seen. The outputs equal torch's to
-    float32 rounding (``tests/unit/test_networks.py``).
+    float32 rounding (``tests/common/test_networks.py``).
 
         >>> net = mlp((2,), 3, hidden=(4,))
         >>> np.allclose(OneObservation(net)(np.ones(2, np.float32)), net(torch.ones(1, 2))[0].detach().numpy())

@@ -1,6 +1,6 @@
 """lanebus.learner: the process that turns experience into weights and broadcasts them.
 
-    role          LearnerRole: ingest -> trainer -> versioned weights, credits, metrics, checkpoint
+    role          Learner: ingest -> trainer -> versioned weights, credits, metrics, checkpoint
     trainers      the Trainer interface and the table of every algorithm's trainer
     ingest        every Rollout checked, sequence numbers tracked, then queued
     catch_up      a resumed learner reads what it missed from the archive

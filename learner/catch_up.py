@@ -28,8 +28,8 @@ import threading
 from collections import Counter
 from pathlib import Path
 
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.pieces import read_archive
+from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import check_rollout_contents
 from lanebus.common.bus.wire import WireError, check_rollout
 

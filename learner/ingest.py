@@ -23,7 +23,6 @@ from __future__ import annotations
 import queue
 import threading
 from collections import Counter
-
 from typing import Callable
 
 from lanebus.common.bus.validation import MAX_SEQ_JUMP, RolloutLimits, check_rollout_contents

@@ -18,20 +18,20 @@ import time
 from collections import Counter, deque
 from pathlib import Path
 
-from lanebus.common.bus import keys, wire
-from lanebus.common.config.algorithms import algorithm, unroll
-from lanebus.common.config import RunConfig
-from lanebus.common.envs.factory import env_spec, make_env
-from lanebus.common.config.options import to_dict
-from lanebus.common.bus.role import Role
 from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.role import Role
 from lanebus.common.bus.validation import RolloutLimits, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
-from lanebus.learner.trainers import make_trainer
+from lanebus.common.config import RunConfig
+from lanebus.common.config.algorithms import algorithm, unroll
+from lanebus.common.config.options import to_dict
+from lanebus.common.envs.factory import env_spec, make_env
 from lanebus.learner.catch_up import CatchUp
 from lanebus.learner.ingest import RolloutIngest
 from lanebus.learner.resume import ResumeError, ResumeState
 from lanebus.learner.selection import ActorScores, BestWeights, scored_by
+from lanebus.learner.trainers import make_trainer
 
 __all__ = ["Learner", "run_learner", "check_resume_state"]
 

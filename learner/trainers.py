@@ -15,8 +15,8 @@ from typing import Protocol
 
 import torch
 
-from lanebus.common.config.algorithms import algorithm
 from lanebus.common.config import RunConfig
+from lanebus.common.config.algorithms import algorithm
 
 __all__ = ["Trainer", "TRAINERS", "SEARCH_RULES", "make_trainer", "trainer_class", "search_rule_class"]
 

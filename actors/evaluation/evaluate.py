@@ -26,10 +26,10 @@ import numpy as np
 from tqdm import tqdm
 
 from lanebus.actors.rollout.policies import ConstantPolicy, EnvMasked, RandomPolicy, behaviour_policy
-from lanebus.common.config import RunConfig
-from lanebus.common.envs.factory import crashed, env_spec, make_env
-from lanebus.common.config.options import from_dict, to_dict
 from lanebus.common.bus.weights import load_checkpoint
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import from_dict, to_dict
+from lanebus.common.envs.factory import crashed, env_spec, make_env
 
 __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
            "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]

@@ -28,8 +28,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from lanebus.common.envs.factory import action_mask, crashed
 from lanebus.common.bus.wire import Rollout, from_numpy
+from lanebus.common.envs.factory import action_mask, crashed
 
 __all__ = ["Actor", "EpisodeStats", "WeightsSource"]
 

@@ -16,10 +16,10 @@ import numpy as np
 import torch
 
 from lanebus.actors.rollout.exploration import Constant
+from lanebus.common.bus.weights import load_into
 from lanebus.common.config.algorithms import algorithm, hidden_sizes
 from lanebus.common.envs.factory import action_mask
 from lanebus.common.networks import MASKED_LOGIT, OneObservation, masked_logits, policy_network, q_network
-from lanebus.common.bus.weights import load_into
 
 __all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "EnvMasked",
            "behaviour_policy"]

@@ -24,11 +24,11 @@ from typing import Callable
 import zenoh
 
 from lanebus.common.bus import keys
-from lanebus.common.config import BusConfig
 from lanebus.common.bus.access import access_control
 from lanebus.common.bus.credentials import Credential, RunCredentials
 from lanebus.common.bus.observers import OBSERVER_ZIDS, observer_qos
 from lanebus.common.bus.wire import WireError, decode, encode
+from lanebus.common.config import BusConfig
 
 __all__ = ["Bus", "BusError", "DropCounter", "within", "zenoh_config", "zenoh_said"]
 

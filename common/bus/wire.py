@@ -17,7 +17,17 @@ import math
 import numpy as np
 from google.protobuf.message import DecodeError
 
-from lanebus.common.bus.lanebus_pb2 import Array, Control, Credit, Fitness, Generation, Metrics, Rollout, Tensor, Weights
+from lanebus.common.bus.lanebus_pb2 import (
+    Array,
+    Control,
+    Credit,
+    Fitness,
+    Generation,
+    Metrics,
+    Rollout,
+    Tensor,
+    Weights,
+)
 
 __all__ = [
     "Array", "Control", "Credit", "Fitness", "Generation", "Metrics", "Rollout", "Tensor", "Weights",

@@ -13,12 +13,26 @@
 """
 
 from lanebus.common.config.env import DEFAULT_TRAFFIC_SPEEDS, LANE_SWITCH_ID, EnvConfig
-from lanebus.common.config.host import (LOCAL_ROLES, HostConfig, auto_actor_count, check_actor_count, format_cores,
-                                        machine_actor_limit, parse_cores)
+from lanebus.common.config.host import (
+                                        LOCAL_ROLES,
+                                        HostConfig,
+                                        auto_actor_count,
+                                        check_actor_count,
+                                        format_cores,
+                                        machine_actor_limit,
+                                        parse_cores,
+)
 from lanebus.common.config.learning import DQNConfig, OnPolicyConfig, PPOConfig, ReinforceConfig, SearchConfig
 from lanebus.common.config.options import ConfigError
-from lanebus.common.config.run import (DEFAULT_ENDPOINT, BusConfig, CollectConfig, EvalConfig, OfflineConfig,
-                                       RecordConfig, RunConfig)
+from lanebus.common.config.run import (
+                                        DEFAULT_ENDPOINT,
+                                        BusConfig,
+                                        CollectConfig,
+                                        EvalConfig,
+                                        OfflineConfig,
+                                        RecordConfig,
+                                        RunConfig,
+)
 
 __all__ = ["LANE_SWITCH_ID", "DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig",
            "PPOConfig", "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig",

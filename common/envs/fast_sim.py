@@ -3,7 +3,7 @@
 ``config["sim"] == "fast"`` (``--env.sim fast``, the default) swaps in the faster road, the
 faster IDM cars (through ``other_vehicles_type``, set by ``lane_switch_config``) and the
 pandas-free kinematics observation; every episode is the stock one, float for float
-(tests/unit/test_fast_sim.py compares whole episodes). ``"stock"`` leaves highway-env's code alone.
+(tests/common/envs/test_fast_sim.py compares whole episodes). ``"stock"`` leaves highway-env's code alone.
 
     class LaneSwitchFastEnv(FastSimulation, _LaneSwitch, HighwayEnvFast): ...
 """

@@ -30,8 +30,8 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from highway_env import utils
 from gymnasium import spaces
+from highway_env import utils
 from highway_env.envs.common.action import DiscreteMetaAction
 from highway_env.envs.common.observation import ObservationType, observation_factory
 from highway_env.envs.highway_env import HighwayEnv, HighwayEnvFast

@@ -11,8 +11,8 @@ from pathlib import Path
 from lanebus.actors.evaluation.evaluate import evaluate_run, format_eval
 from lanebus.common.archive.mcap_file import check_magic, read_metadata
 from lanebus.common.archive.pieces import archive_pieces
-from lanebus.common.config import RunConfig
 from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.config import RunConfig
 from lanebus.learner.dqn.offline import learn_offline
 
 __all__ = ["archived_config", "check_sources", "run_learn"]

@@ -34,14 +34,14 @@ from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.mcap_file import ArchiveWriter, read_messages, read_metadata
 from lanebus.common.archive.pieces import ArchivePiece, PieceLog
+from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.role import Role
+from lanebus.common.bus.validation import MAX_SEQ_JUMP, accepted_actor_ids
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import dumps_json
-from lanebus.common.bus.role import Role
-from lanebus.common.archive.run_folder import RunFolder
-from lanebus.common.bus.validation import MAX_SEQ_JUMP, accepted_actor_ids
 
 __all__ = ["Recorder", "run_recorder"]
 

@@ -24,13 +24,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from lanebus.common.bus import keys
-from lanebus.common.bus.access import may_put
 from lanebus.common.archive.mcap_file import ArchivedMessage, ArchiveError, channel_counts, check_archive, read_messages
 from lanebus.common.archive.pieces import archive_pieces
+from lanebus.common.bus import keys
+from lanebus.common.bus.access import may_put
+from lanebus.common.bus.credentials import Credential, RunCredentials, credentials_dir
 from lanebus.common.bus.session import Bus, BusError
 from lanebus.common.config import BusConfig
-from lanebus.common.bus.credentials import Credential, RunCredentials, credentials_dir
 from lanebus.common.config.options import ConfigError, check_ranges, from_dict, option, overrides_from_args
 
 __all__ = ["ReplayConfig", "ReplayResult", "replay", "replay_config"]

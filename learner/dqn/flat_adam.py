@@ -8,7 +8,7 @@ clipping, the Adam step and the target network's refresh are each one kernel ove
 
 :class:`FlatAdam` runs torch's own fused Adam kernel (``torch._fused_adam_``), the arithmetic
 ``torch.optim.Adam(fused=True)`` runs, and its ``state_dict`` is ``torch.optim.Adam``'s: one
-entry per parameter, so resume states of either load into the other (``tests/unit/test_flat_adam.py``).
+entry per parameter, so resume states of either load into the other (``tests/learner/dqn/test_flat_adam.py``).
 
     >>> net = torch.nn.Linear(3, 2)
     >>> flat = flatten_parameters(list(net.parameters()))

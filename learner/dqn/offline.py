@@ -24,18 +24,18 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.mcap_file import ArchiveError, ArchiveWriter, channel_counts
 from lanebus.common.archive.pieces import archive_pieces, read_archive
-from lanebus.common.config import RunConfig
-from lanebus.common.envs.factory import env_spec, make_env
-from lanebus.common.networks import set_single_thread
-from lanebus.common.config.options import dumps_json, to_dict
 from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import RolloutLimits, check_rollout_contents, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
-from lanebus.learner.dqn.trainer import QNetworks
+from lanebus.common.config import RunConfig
+from lanebus.common.config.options import dumps_json, to_dict
+from lanebus.common.envs.factory import env_spec, make_env
+from lanebus.common.networks import set_single_thread
 from lanebus.learner.dqn.replay_buffer import ReplayBuffer
+from lanebus.learner.dqn.trainer import QNetworks
 
 __all__ = ["OfflineData", "load_rollouts", "learn_offline"]
 

@@ -24,7 +24,7 @@ and with g = dL/dQ (the loss's derivative at the chosen actions, zero elsewhere)
 
 Huber (smooth L1, beta 1): dL/dQ(x, a) = clamp(Q - target, -1, 1) / B; MSE: 2 (Q - target) / B; with
 prioritized replay's importance weights w, each sample's term times its w.
-``tests/unit/test_td_grad.py`` checks the gradients, the loss and whole updates against autograd.
+``tests/learner/dqn/test_td_grad.py`` checks the gradients, the loss and whole updates against autograd.
 """
 
 from __future__ import annotations

@@ -26,8 +26,8 @@ from lanebus.common.networks import q_network
 from lanebus.learner.dqn.flat_adam import FlatAdam, flatten_parameters
 from lanebus.learner.dqn.prioritized import PrioritizedReplay
 from lanebus.learner.dqn.replay_buffer import Batch, ReplayBuffer
-from lanebus.learner.resume import numpy_rng_state, set_numpy_rng_state
 from lanebus.learner.dqn.td_grad import TDGradient, layers_of
+from lanebus.learner.resume import numpy_rng_state, set_numpy_rng_state
 
 __all__ = ["td_target", "td_target_array", "td_loss", "chosen_td_loss", "cql_penalty", "clip_grad_norm", "QNetworks", "DQNTrainer", "updates_due", "insert_limit"]
 

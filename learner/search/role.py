@@ -20,19 +20,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lanebus.common.bus import keys, wire
 from lanebus.common import perturbation
-from lanebus.common.config.algorithms import algorithm
-from lanebus.common.config import RunConfig, auto_actor_count
-from lanebus.common.envs.factory import env_spec, make_env
-from lanebus.common.networks import policy_network
-from lanebus.common.config.options import to_dict
-from lanebus.common.bus.role import Role
 from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.bus import keys, wire
+from lanebus.common.bus.role import Role
 from lanebus.common.bus.validation import accepted_actor_ids, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
-from lanebus.learner.trainers import search_rule_class
+from lanebus.common.config import RunConfig, auto_actor_count
+from lanebus.common.config.algorithms import algorithm
+from lanebus.common.config.options import to_dict
+from lanebus.common.envs.factory import env_spec, make_env
+from lanebus.common.networks import policy_network
 from lanebus.learner.search.fitness_inbox import FitnessInbox
+from lanebus.learner.trainers import search_rule_class
 
 __all__ = ["SearchLearner", "score_arrays"]
 
