@@ -5,7 +5,7 @@ one) or a checkpoint's greedy policy (built from the checkpoint's own config), o
 with uniformly random actions (``collect.epsilon``). Nothing is learned: it takes no weights from
 the bus; the learner role only counts the rollouts and its credit stops the actors at the budget.
 
-    run_collect_actor(cfg, actor_id=0)
+    CollectActor(cfg, actor_id=0).run()
 """
 
 from __future__ import annotations
@@ -15,16 +15,15 @@ import math
 
 import numpy as np
 
-from lanebus.actors.rollout.loop import Actor
-from lanebus.actors.actor_role import ActorRole
 from lanebus.actors.evaluation.evaluate import policy_by_name
-from lanebus.actors.rollout.role import CreditGate
-from lanebus.common.bus import keys, wire
-from lanebus.common.config.algorithms import unroll
-from lanebus.common.config import RunConfig, auto_actor_count
-from lanebus.common.envs.factory import env_spec, make_env
-from lanebus.common.config.options import from_dict
+from lanebus.actors.rollout.loop import Actor
+from lanebus.actors.rollout.role import CreditedActor
+from lanebus.common.bus import keys
 from lanebus.common.bus.weights import load_checkpoint
+from lanebus.common.config import RunConfig
+from lanebus.common.config.algorithms import unroll
+from lanebus.common.config.options import from_dict
+from lanebus.common.envs.factory import env_spec, make_env
 
 __all__ = ["CollectActor", "EpsilonMix"]
 
@@ -47,14 +46,11 @@ class EpsilonMix:
         return action, math.log(p)
 
 
-class CollectActor(ActorRole):
-    stop_when_gone = frozenset({"launcher"})
+class CollectActor(CreditedActor):
+    """Steps one env with a fixed policy and publishes its rollouts under the learner's credit (the sending,
+    the episode metrics and the loop are :class:`CreditedActor`'s); it takes no weights."""
 
-    def __init__(self, cfg: RunConfig, actor_id: int):
-        super().__init__(cfg, actor_id)
-        self.gate = CreditGate(actor_id, auto_actor_count(cfg.actors))
-        self.actor: Actor | None = None
-        self.rollouts_published = self.episodes = 0
+    tick_each_step = True  # metrics every metrics_period, not only per episode
 
     def setup(self) -> None:
         cfg, c = self.cfg, self.cfg.collect
@@ -72,29 +68,6 @@ class CollectActor(ActorRole):
         self.bus.subscribe(keys.credit(run), "Credit", lambda _k, m: self.gate.offer(m))
         self.rollout_pub = self.bus.publisher(keys.rollout(run, self.ident))
 
-    def _send(self, msg) -> None:
-        self.gate.sent(int(msg.rewards.shape[0]))
-        self.rollout_pub.put(wire.encode(msg))
-        self.rollouts_published += 1
-
-    def _on_episode(self, ep) -> None:
-        self.episodes += 1
-        self.publish_metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
-                              "charts/crashed": float(ep.crashed)})
-
-    def metrics(self) -> dict[str, float]:
-        steps = self.actor.env_steps if self.actor is not None else 0
-        return {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
-                "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
-                "actor/credit_wait_s": self.gate.waited_s}
-
-    def loop(self) -> None:
-        self.actor = Actor(self.env, self.policy, self._send, None, actor_id=self.ident, unroll=unroll(self.cfg),
-                           on_episode=self._on_episode)
-        while not self.stop.is_set():
-            if self.actor.at_piece_start:
-                self.gate.wait(self.stop)
-                if self.stop.is_set():
-                    break
-            self.actor.step()
-            self.tick()
+    def start_actor(self) -> Actor:
+        return Actor(self.env, self.policy, self._send, None, actor_id=self.ident, unroll=unroll(self.cfg),
+                     on_episode=self._on_episode)

@@ -236,7 +236,8 @@ def _median(xs: list[float]) -> str:
     return f"{statistics.median(xs):.1f} ({min(xs):.1f}–{max(xs):.1f})"
 
 
-def main() -> int:
+def _parse_args() -> tuple[argparse.Namespace, list[tuple[str, list[str]]]]:
+    """The command line, and the lanebus lines to measure: (label, extra `lanebus train` flags)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--actors-list", type=int, nargs="+", default=[1, 2],
                         help="the numbers of actors N to measure (default: 1 2)")
@@ -262,6 +263,11 @@ def main() -> int:
         if not sep or not label.replace("-", "").isalnum():
             parser.error(f"--variant {v!r} must be LABEL=FLAGS with a label of letters, digits and '-'")
         variants.append((label, shlex.split(flags)))
+    return args, variants
+
+
+def _measure(args: argparse.Namespace, variants: list[tuple[str, list[str]]]) -> dict[tuple[str, int], list[dict]]:
+    """Every repeat of every N, bare and each variant alternated: (label, N) -> the results in repeat order."""
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict[tuple[str, int], list[dict]] = {}
     jobs = [(r, n, what) for r in range(args.repeats) for n in args.actors_list
@@ -273,6 +279,45 @@ def main() -> int:
             res = run_lanebus(n, n * args.steps_per_actor, args.out, label, flags, args.seed + r)
         results.setdefault((label, n), []).append(res)
         tqdm.write(f"repeat {r} N={n} {label}: {res['steps_per_s']:.1f} env steps/s", file=sys.stderr)
+    return results
+
+
+def _bare_row(n: int, bares: list[dict]) -> str:
+    bare = [x["steps_per_s"] for x in bares]
+    return (f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | 1 | | | "
+            f"{statistics.median(x['cores']['actor'] for x in bares):.2f} | "
+            f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | "
+            f"{statistics.median(_main_share(x) for x in bares):.3f} | | |")
+
+
+def _variant_row(n: int, label: str, rs: list[dict], bares: list[dict]) -> tuple[str, dict]:
+    """One lanebus line's table row, and its entry in actor_efficiency.json."""
+    bare = [x["steps_per_s"] for x in bares]
+    rate = [x["steps_per_s"] for x in rs]
+    ratios = [x["steps_per_s"] / b for x, b in zip(rs, bare)]  # each against its own repeat's bare
+    # the actors' CPU against the bare processes': the ratio at equal speed per CPU-second, which the
+    # machine's speed from one minute to the next moves least
+    shares = [x["cores"].get("actor", 0.0) / max(b["cores"]["actor"], 1e-9) for x, b in zip(rs, bares)]
+    cores = {k: statistics.median(x["cores"].get(k, 0.0) for x in rs)
+             for k in ("actor", "learner", "recorder", "launcher")}
+    per_cpu = statistics.median(x["steps_per_s"] / max(x["cores"].get("actor", 0.0), 1e-9) for x in rs)
+    times = ", ".join(f"{statistics.median(x['actor_time'][k] for x in rs):.2f}" for k in
+                      ("actor/env_s", "actor/policy_s", "actor/send_s", "actor/credit_wait_s"))
+    row = (f"| {n} | {label} | {_median(rate)} | {statistics.median(ratios):.2f} "
+           f"({min(ratios):.2f}–{max(ratios):.2f}) | {statistics.median(shares):.2f} "
+           f"({min(shares):.2f}–{max(shares):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
+           f"{_median([x['whole_life_steps_per_s'] for x in rs])} | "
+           f"{cores['actor']:.2f} | {per_cpu:.1f} | {statistics.median(_main_share(x) for x in rs):.3f} | "
+           f"{times} | "
+           + ", ".join(f"{cores[k]:.2f}" for k in ("learner", "recorder", "launcher")) + " |")
+    entry = {"ratio_median": statistics.median(ratios), "ratios": ratios,
+             "share_median": statistics.median(shares), "shares": shares, "runs": rs, "bare": bares}
+    return row, entry
+
+
+def _print_table(args: argparse.Namespace, variants: list[tuple[str, list[str]]],
+                 results: dict[tuple[str, int], list[dict]]) -> dict:
+    """The Markdown table, a row per N and system; returns what actor_efficiency.json holds."""
     print(f"\nenv steps/s, median (min–max) of {args.repeats} repeats; {os.cpu_count()} cores; "
           f"load average at the end {os.getloadavg()[0]:.2f}\n")
     print("| N | system | env steps/s | ÷ bare | ÷ bare, cores' share | learner/steps_per_s | whole life | cores: actors | "
@@ -282,33 +327,16 @@ def main() -> int:
     table = {}
     for n in args.actors_list:
         bares = results[("bare", n)]
-        bare = [x["steps_per_s"] for x in bares]
-        print(f"| {n} | {n} bare env process{'es' if n > 1 else ''} | {_median(bare)} | 1 | 1 | | | "
-              f"{statistics.median(x['cores']['actor'] for x in bares):.2f} | "
-              f"{statistics.median(x['steps_per_cpu_s'] for x in bares):.1f} | "
-              f"{statistics.median(_main_share(x) for x in bares):.3f} | | |")
+        print(_bare_row(n, bares))
         for label, _ in variants:
-            rs = results[(label, n)]
-            rate = [x["steps_per_s"] for x in rs]
-            ratios = [x["steps_per_s"] / b for x, b in zip(rs, bare)]  # each against its own repeat's bare
-            # the actors' CPU against the bare processes': the ratio at equal speed per CPU-second, which the
-            # machine's speed from one minute to the next moves least
-            shares = [x["cores"].get("actor", 0.0) / max(b["cores"]["actor"], 1e-9) for x, b in zip(rs, bares)]
-            cores = {k: statistics.median(x["cores"].get(k, 0.0) for x in rs)
-                     for k in ("actor", "learner", "recorder", "launcher")}
-            per_cpu = statistics.median(x["steps_per_s"] / max(x["cores"].get("actor", 0.0), 1e-9) for x in rs)
-            times = ", ".join(f"{statistics.median(x['actor_time'][k] for x in rs):.2f}" for k in
-                              ("actor/env_s", "actor/policy_s", "actor/send_s", "actor/credit_wait_s"))
-            print(f"| {n} | {label} | {_median(rate)} | {statistics.median(ratios):.2f} "
-                  f"({min(ratios):.2f}–{max(ratios):.2f}) | {statistics.median(shares):.2f} "
-                  f"({min(shares):.2f}–{max(shares):.2f}) | {_median([x['summary_steps_per_s'] for x in rs])} | "
-                  f"{_median([x['whole_life_steps_per_s'] for x in rs])} | "
-                  f"{cores['actor']:.2f} | {per_cpu:.1f} | {statistics.median(_main_share(x) for x in rs):.3f} | "
-                  f"{times} | "
-                  + ", ".join(f"{cores[k]:.2f}" for k in ("learner", "recorder", "launcher")) + " |")
-            table[f"{label}/{n}"] = {"ratio_median": statistics.median(ratios), "ratios": ratios,
-                                     "share_median": statistics.median(shares), "shares": shares, "runs": rs,
-                                     "bare": bares}
+            row, table[f"{label}/{n}"] = _variant_row(n, label, results[(label, n)], bares)
+            print(row)
+    return table
+
+
+def _print_notes(args: argparse.Namespace, variants: list[tuple[str, list[str]]],
+                 results: dict[tuple[str, int], list[dict]]) -> None:
+    """What the columns mean, and the scaling of each lanebus line against N."""
     print("\n÷ bare, cores' share: the actors' cores over the bare processes' cores in the same repeat (the "
           "ratio if the actors stepped as fast per CPU-second as the bare processes); "
           "steps per actor CPU-s: env steps/s over the CPU the actor processes used (threads included); "
@@ -321,6 +349,13 @@ def main() -> int:
     for label, _ in variants:
         print(f"  {label}: " + ", ".join(f"N={n}: {statistics.median(x['steps_per_s'] for x in results[(label, n)]):.1f}"
                                         for n in args.actors_list))
+
+
+def main() -> int:
+    args, variants = _parse_args()
+    results = _measure(args, variants)
+    table = _print_table(args, variants, results)
+    _print_notes(args, variants, results)
     (args.out / "actor_efficiency.json").write_text(json.dumps(table, indent=1))
     return 0
 

@@ -57,8 +57,8 @@ def lanebus_updates(obs, actions, rewards, updates: int, batch: int, fused: bool
     import torch
 
     from lanebus.common.config import DQNConfig
-    from lanebus.learner.dqn.trainer import QNetworks
     from lanebus.learner.dqn.replay_buffer import ReplayBuffer
+    from lanebus.learner.dqn.trainer import QNetworks
 
     cfg = DQNConfig(batch_size=batch)
     nets = QNetworks(obs.shape[1:], 3, cfg, manual_grad=manual_grad, flat=flat)
@@ -187,51 +187,80 @@ def _free_endpoint() -> str:
 
 
 def part_ingest(args) -> dict:
-    from lanebus.common.bus import keys, wire
+    from lanebus.common.bus import keys
     from lanebus.common.bus.session import Bus
-    from lanebus.common.config import BusConfig, DQNConfig, EvalConfig, RunConfig
+    from lanebus.common.config import BusConfig
     from lanebus.common.config.options import dumps_json
 
     endpoint, run = _free_endpoint(), "ingest-bench"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cfg = RunConfig(run=run, actors=args.actors, force_actors=True, steps=10**9, resume_every=0,
-                    bus=BusConfig(connect=endpoint, listen=endpoint, auth=False),
-                    dqn=DQNConfig(unroll=args.unroll, updates_per_step=args.updates_per_step,
-                                  credit_slack=args.credit_slack),
-                    eval=EvalConfig(select_every=0))
     learner_metrics: list[tuple[float, dict]] = []
     tmp = tempfile.mkdtemp(prefix="ingest-", dir=args.out.parent)
     with Bus(BusConfig(connect=endpoint, listen=endpoint), run, "launcher", 0, mode="router", listen=endpoint) as bus:
-        (Path(tmp) / "config.json").write_text(dumps_json(cfg))
+        (Path(tmp) / "config.json").write_text(dumps_json(_ingest_config(args, endpoint, run)))
         bus.subscribe(keys.metrics(run, "learner", 0), "Metrics",
                       lambda _k, m: learner_metrics.append((time.time(), dict(m.values))))
-        learner = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "learner", "--config", f"{tmp}/config.json",
-                                    "--run-dir", tmp], env=env, stdout=subprocess.DEVNULL,
-                                   stderr=open(f"{tmp}/learner.log", "w"))  # noqa: SIM115 (the process owns it)
-        actors = [subprocess.Popen([sys.executable, "-c", _ACTOR, endpoint, run, str(i), str(args.unroll),
-                                    str(args.seconds)], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                   text=True) for i in range(args.actors)]
-        for a in actors:
-            if a.stdout.readline().strip() != "ready":
-                learner.kill()
-                raise SystemExit(f"a synthetic actor failed to start; learner log:\n{Path(tmp, 'learner.log').read_text()[-2000:]}")
-        t_go = time.time()
-        for a in actors:
-            a.stdin.write("go\n")
-            a.stdin.flush()
-        for _ in tqdm(range(int(args.seconds)), desc="ingest", unit="s", dynamic_ncols=True):
-            time.sleep(1.0)
-        sent = [json.loads(a.communicate()[0].strip().splitlines()[-1]) for a in actors]
-        t_end = t_go + max(s["seconds"] for s in sent)
-        total = sum(s["pieces"] for s in sent)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # the learner drains what is still queued
-            if learner_metrics and learner_metrics[-1][1].get("ingest/rollouts", 0) >= total:
-                break
-            time.sleep(0.25)
-        bus.publisher(keys.control(run)).put(wire.encode(wire.Control(command=wire.Control.STOP)))
-        learner.wait(60)
+        learner, actors = _start_ingest(args, endpoint, run, tmp)
+        t_go, sent = _publish_for(args, actors)
+        _drain_and_stop(bus, run, learner, learner_metrics, sum(s["pieces"] for s in sent))
         final = json.loads((Path(tmp) / "learner_summary.json").read_text())
+    return _ingest_report(args, learner_metrics, sent, final, t_go, t_end=t_go + max(s["seconds"] for s in sent))
+
+
+def _ingest_config(args, endpoint: str, run: str):
+    """The learner's run: DQN on the lane-switch env, no budget, no resume state, no selection."""
+    from lanebus.common.config import BusConfig, DQNConfig, EvalConfig, RunConfig
+
+    return RunConfig(run=run, actors=args.actors, force_actors=True, steps=10**9, resume_every=0,
+                     bus=BusConfig(connect=endpoint, listen=endpoint, auth=False),
+                     dqn=DQNConfig(unroll=args.unroll, updates_per_step=args.updates_per_step,
+                                   credit_slack=args.credit_slack),
+                     eval=EvalConfig(select_every=0))
+
+
+def _start_ingest(args, endpoint: str, run: str, tmp: str) -> tuple[subprocess.Popen, list[subprocess.Popen]]:
+    """The learner process and the synthetic actors, each actor ready (its credit came) and waiting for go."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    learner = subprocess.Popen([sys.executable, "-m", "lanebus.deploy.cli", "learner", "--config", f"{tmp}/config.json",
+                                "--run-dir", tmp], env=env, stdout=subprocess.DEVNULL,
+                               stderr=open(f"{tmp}/learner.log", "w"))  # noqa: SIM115 (the process owns it)
+    actors = [subprocess.Popen([sys.executable, "-c", _ACTOR, endpoint, run, str(i), str(args.unroll),
+                                str(args.seconds)], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               text=True) for i in range(args.actors)]
+    for a in actors:
+        if a.stdout.readline().strip() != "ready":
+            learner.kill()
+            raise SystemExit(f"a synthetic actor failed to start; learner log:\n{Path(tmp, 'learner.log').read_text()[-2000:]}")
+    return learner, actors
+
+
+def _publish_for(args, actors: list[subprocess.Popen]) -> tuple[float, list[dict]]:
+    """Go: the actors publish for --seconds; (unix time of go, each actor's own counts)."""
+    t_go = time.time()
+    for a in actors:
+        a.stdin.write("go\n")
+        a.stdin.flush()
+    for _ in tqdm(range(int(args.seconds)), desc="ingest", unit="s", dynamic_ncols=True):
+        time.sleep(1.0)
+    return t_go, [json.loads(a.communicate()[0].strip().splitlines()[-1]) for a in actors]
+
+
+def _drain_and_stop(bus, run: str, learner: subprocess.Popen, learner_metrics: list[tuple[float, dict]],
+                    total: int) -> None:
+    """Wait (up to 60 s) until the learner took in all ``total`` pieces, then STOP it and wait for it."""
+    from lanebus.common.bus import keys, wire
+
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # the learner drains what is still queued
+        if learner_metrics and learner_metrics[-1][1].get("ingest/rollouts", 0) >= total:
+            break
+        time.sleep(0.25)
+    bus.publisher(keys.control(run)).put(wire.encode(wire.Control(command=wire.Control.STOP)))
+    learner.wait(60)
+
+
+def _ingest_report(args, learner_metrics: list[tuple[float, dict]], sent: list[dict], final: dict, t_go: float,
+                   t_end: float) -> dict:
+    """The rates over the span the actors published, and whether anything was lost; printed and returned."""
     inside = [(t, v) for t, v in learner_metrics if t_go <= t <= t_end and "learner/env_steps" in v]
     (ta, va), (tb, vb) = inside[0], inside[-1]
     rate = (vb["learner/env_steps"] - va["learner/env_steps"]) / (tb - ta)

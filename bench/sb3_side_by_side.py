@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lanebus.common.config import auto_actor_count
 from lanebus.common.archive.run_folder import RunFolder
+from lanebus.common.config import auto_actor_count
 
 
 class _SB3Greedy:
@@ -148,7 +148,7 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
-def main() -> int:
+def _parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algo", choices=("dqn", "ppo"), default="dqn",
                         help="dqn: SB3 runs highway-env's DQN recipe, lanebus its defaults; ppo: SB3's PPO gets "
@@ -169,9 +169,11 @@ def main() -> int:
                              "weights, as SB3 does, instead of scoring checkpoints while training); the env they "
                              "resolve to is SB3's too, and with --algo ppo so is their PPO recipe")
     args = parser.parse_args()
-    extra = shlex.split(args.lanebus_args)
-    cfg = lanebus_config(args.algo, extra)
-    actors = auto_actor_count(args.actors or cfg.actors)
+    return args
+
+
+def _train_each_seed(args: argparse.Namespace, cfg, actors: int, extra: list[str]) -> list[tuple[int, dict, dict]]:
+    """For every training seed, SB3 then lanebus trained and evaluated: (seed, sb3, lanebus) each."""
     runs = []
     for seed in args.seeds:
         sb3 = run_sb3(cfg, args.steps, seed, args.episodes, actors)
@@ -179,6 +181,11 @@ def main() -> int:
         lb = run_lanebus(args.algo, args.steps, seed, args.out, args.episodes, actors, extra)
         print(f"seed {seed}: lanebus trained in {lb['train_seconds']:.0f} s", flush=True)
         runs.append((seed, sb3, lb))
+    return runs
+
+
+def _print_table(args: argparse.Namespace, runs: list[tuple[int, dict, dict]]) -> None:
+    """The Markdown table: both greedy policies of every seed, then the reference policies."""
     by_name = {r["policy"]: r for r in runs[-1][2]["eval"]}  # the references are the same for every seed
     print(f"\n{args.steps} env steps each, {args.episodes} fixed eval seeds; lanebus with "
           f"{runs[-1][2]['actors']} actor processes\n")
@@ -195,6 +202,10 @@ def main() -> int:
             r = by_name[name]
             print(f"| {name} | | {r['mean_return']:.2f} ± {r['stderr_return']:.2f} | {r['crash_rate']:.2f} | "
                   f"{r['mean_speed']:.2f} | | |")
+
+
+def _compare(args: argparse.Namespace, runs: list[tuple[int, dict, dict]]) -> tuple[float, float, float]:
+    """The summary lines: (wall-time ratio lanebus / sb3, return difference lanebus - sb3, its standard error)."""
     lb_returns = [_greedy(lb, args.algo)["mean_return"] for _, _, lb in runs]
     sb3_returns = [sb3["eval"]["mean_return"] for _, sb3, _ in runs]
     ratio = sum(lb["train_seconds"] for *_, lb in runs) / sum(sb3["train_seconds"] for _, sb3, _ in runs)
@@ -209,6 +220,17 @@ def main() -> int:
         se = float(np.hypot(lb_eval["stderr_return"], runs[0][1]["eval"]["stderr_return"]))
     print(f"wall-time ratio lanebus / sb3 (all seeds' training time): {ratio:.2f} (goal <= 0.5); "
           f"return lanebus - sb3: {diff:+.2f} ± {se:.2f} (goal >= 0)")
+    return ratio, diff, se
+
+
+def main() -> int:
+    args = _parse_args()
+    extra = shlex.split(args.lanebus_args)
+    cfg = lanebus_config(args.algo, extra)
+    actors = auto_actor_count(args.actors or cfg.actors)
+    runs = _train_each_seed(args, cfg, actors, extra)
+    _print_table(args, runs)
+    ratio, diff, se = _compare(args, runs)
     (args.out / "sb3_side_by_side.json").write_text(json.dumps(
         {"runs": [{"seed": seed, "sb3": sb3, "lanebus": lb} for seed, sb3, lb in runs], "ratio": ratio,
          "return_difference": diff, "return_difference_se": se}, indent=1))

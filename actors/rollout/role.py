@@ -16,17 +16,17 @@ import logging
 import threading
 import time
 
-from lanebus.actors.rollout.loop import Actor, EpisodeStats
-from lanebus.actors.rollout.exploration import epsilon_schedule
-from lanebus.actors.rollout.policies import behaviour_policy
 from lanebus.actors.actor_role import ActorRole, fetch_weights
+from lanebus.actors.rollout.exploration import epsilon_schedule
+from lanebus.actors.rollout.loop import Actor, EpisodeStats
+from lanebus.actors.rollout.policies import behaviour_policy
 from lanebus.common.bus import keys, wire
-from lanebus.common.config.algorithms import algorithm, unroll
-from lanebus.common.config import RunConfig, auto_actor_count
-from lanebus.common.envs.factory import env_spec, make_env
 from lanebus.common.bus.validation import check_weights
+from lanebus.common.config import RunConfig, auto_actor_count
+from lanebus.common.config.algorithms import algorithm, unroll
+from lanebus.common.envs.factory import env_spec, make_env
 
-__all__ = ["run_actor", "RolloutActor", "LatestWeights", "CreditGate"]
+__all__ = ["run_actor", "RolloutActor", "CreditedActor", "LatestWeights", "CreditGate"]
 
 log = logging.getLogger("lanebus.actor")
 
@@ -145,16 +145,58 @@ class CreditGate:
         self.waited_s += time.monotonic() - start
 
 
-class RolloutActor(ActorRole):
-    """Steps one env with the algorithm's behaviour policy and publishes its rollouts."""
+class CreditedActor(ActorRole):
+    """What every actor that publishes rollout pieces under the learner's credit shares: the credit gate,
+    the rollout publisher and its counts, the per-episode metrics, and the loop that steps its
+    :class:`Actor` and waits on the credit at each piece start. A subclass makes its env and policy
+    (``setup``), declares ``self.rollout_pub`` (``declare``) and builds the Actor (:meth:`start_actor`)."""
 
     stop_when_gone = frozenset({"launcher"})  # a learner that left is restarted: wait for it
+    tick_each_step = False  # publish metrics every metrics_period from the loop too (else: per episode)
 
     def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
         super().__init__(cfg, actor_id, weights_timeout)
         self.gate = CreditGate(actor_id, auto_actor_count(cfg.actors))
-        self.actor: Actor | None = None  # made in loop(), once the first weights are here
+        self.actor: Actor | None = None  # made in loop()
         self.rollouts_published = self.episodes = 0
+
+    def metrics(self) -> dict[str, float]:
+        steps = self.actor.env_steps if self.actor is not None else 0
+        return {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
+                "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
+                "actor/credit_wait_s": self.gate.waited_s}
+
+    def _send(self, msg) -> None:
+        self.gate.sent(int(msg.rewards.shape[0]))
+        self.rollout_pub.put(wire.encode(msg))
+        self.rollouts_published += 1
+
+    def _on_episode(self, ep: EpisodeStats) -> None:
+        self.episodes += 1
+        self.publish_metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
+                              "charts/crashed": float(ep.crashed)})
+
+    def start_actor(self) -> Actor:
+        """The Actor that :meth:`loop` steps, sending with :meth:`_send` and reporting to :meth:`_on_episode`."""
+        raise NotImplementedError
+
+    def loop(self) -> None:
+        self.actor = self.start_actor()
+        while not self.stop.is_set():
+            if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
+                self.gate.wait(self.stop)
+                if self.stop.is_set():
+                    break
+            self.actor.step()
+            if self.tick_each_step:
+                self.tick()
+
+
+class RolloutActor(CreditedActor):
+    """Steps one env with the algorithm's behaviour policy and publishes its rollouts."""
+
+    def __init__(self, cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0):
+        super().__init__(cfg, actor_id, weights_timeout)  # the Actor is made once the first weights are here
         self.learner_alive = False
         self.learner_left = 0  # times the learner left the bus while this actor ran
 
@@ -183,23 +225,17 @@ class RolloutActor(ActorRole):
 
     def metrics(self) -> dict[str, float]:
         a = self.actor
-        steps = a.env_steps if a is not None else 0
-        values = {"actor/rollouts_published": self.rollouts_published, "actor/episodes": self.episodes,
-                  "actor/env_steps": steps, "actor/steps_per_s": steps / self.elapsed,
-                  "policy/version": self.policy.version, "actor/credit_wait_s": self.gate.waited_s,
-                  "actor/weights_received": self.weights.received, "actor/weights_ignored_old": self.weights.ignored_old,
-                  "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left,
-                  # where this actor's time went (s): env step and reset, policy (and loading weights), pieces out
-                  "actor/env_s": a.env_s if a else 0.0, "actor/policy_s": a.policy_s if a else 0.0,
-                  "actor/send_s": a.send_s if a else 0.0, "actor/scorings": a.scorings if a else 0}
+        values = super().metrics()
+        values.update({"policy/version": self.policy.version, "actor/weights_received": self.weights.received,
+                       "actor/weights_ignored_old": self.weights.ignored_old,
+                       "actor/learner_alive": float(self.learner_alive), "actor/learner_left": self.learner_left,
+                       # where this actor's time went (s): env step and reset, policy (and loading weights),
+                       # pieces out
+                       "actor/env_s": a.env_s if a else 0.0, "actor/policy_s": a.policy_s if a else 0.0,
+                       "actor/send_s": a.send_s if a else 0.0, "actor/scorings": a.scorings if a else 0})
         if hasattr(self.policy, "epsilon"):
             values["actor/epsilon"] = float(self.policy.epsilon(self.policy.steps))
         return values
-
-    def _send(self, msg) -> None:
-        self.gate.sent(int(msg.rewards.shape[0]))
-        self.rollout_pub.put(wire.encode(msg))
-        self.rollouts_published += 1
 
     def _on_weights(self, msg) -> None:
         """A new version now acts: how long after the learner stamped it (Weights.wall_time) it arrived and
@@ -209,12 +245,7 @@ class RolloutActor(ActorRole):
         self.publish_metrics({"weights/version": float(msg.version), "weights/received_ms": 1e3 * (received - sent),
                               "weights/applied_ms": 1e3 * (now - sent)})
 
-    def _on_episode(self, ep: EpisodeStats) -> None:
-        self.episodes += 1
-        self.publish_metrics({"charts/episodic_return": ep.episode_return, "charts/episodic_length": ep.length,
-                              "charts/crashed": float(ep.crashed)})
-
-    def loop(self) -> None:
+    def start_actor(self) -> Actor:
         if self.weights.latest() is None:  # a late joiner asks the learner's queryable
             fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, self.weights_timeout,
                           check=lambda m: self.weights.offer(m, from_query=True),  # kept by the check
@@ -224,16 +255,10 @@ class RolloutActor(ActorRole):
             # a restarted actor, or one of a resumed run, goes on with the run's exploration schedule
             # (its share of the steps taken so far), not from epsilon_start again
             self.policy.steps = max(self.policy.steps, int(credit.inserted) // auto_actor_count(self.cfg.actors))
-        self.actor = Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
-                           unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights,
-                           scoring=self.weights.take_request if hasattr(self.policy, "greedy") else None,
-                           masked=self.cfg.env.mask_no_ops)
-        while not self.stop.is_set():
-            if self.actor.at_piece_start:  # pieces are atomic: a whole episode is never split by a wait
-                self.gate.wait(self.stop)
-                if self.stop.is_set():
-                    break
-            self.actor.step()
+        return Actor(self.env, self.policy, self._send, self.weights, actor_id=self.ident,
+                     unroll=unroll(self.cfg), on_episode=self._on_episode, on_weights=self._on_weights,
+                     scoring=self.weights.take_request if hasattr(self.policy, "greedy") else None,
+                     masked=self.cfg.env.mask_no_ops)
 
 
 def run_actor(cfg: RunConfig, actor_id: int, weights_timeout: float = 60.0) -> dict:

@@ -34,9 +34,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.mcap_file import channel_counts, read_metadata
 from lanebus.common.archive.pieces import archive_pieces, read_archive
+from lanebus.common.bus import keys, wire
 
 __all__ = ["DEFAULT_PANELS", "X_AXES", "PlotError", "RunCurves", "describe", "load_run", "plot_archives", "run_labels"]
 
@@ -240,19 +240,13 @@ def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, 
     """Draw the curves of every run in ``sources`` (see the module docstring) and save them to ``out`` (PNG,
     or any format matplotlib writes, by its suffix); returns the matplotlib Figure. PlotError for an unknown
     metric or when there is nothing to draw."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     panels = _panels(metrics, x)
     runs = [load_run(s, progress=progress) for s in sources]
     if not runs:
         raise PlotError("no archive given")
     _check_metrics(runs, metrics)
     minutes = max(r.duration_s for r in runs) > 1200
-    cols = 1 if len(panels) == 1 else 2
-    rows = math.ceil(len(panels) / cols)
-    fig = Figure(figsize=(8, 4.5) if len(panels) == 1 else (13, 3.4 * rows), dpi=110)
-    FigureCanvasAgg(fig)
+    fig, rows, cols = _figure(len(panels))
     labels, colors = _labels(runs), [f"C{i % 10}" for i in range(len(runs))]
     drawn = 0
     for k, panel in enumerate(panels):
@@ -260,33 +254,67 @@ def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, 
         if panel is None:
             ax.set_visible(False)
             continue
-        metric, axis = panel
-        for run, label, color in zip(runs, labels, colors):
-            pts = run.points(metric)
-            if axis == "steps":
-                pts = [p for p in pts if math.isfinite(p[1])]
-                xs = [p[1] for p in pts]
-            else:
-                xs = [(p[0] - run.t0_ns) / (60e9 if minutes else 1e9) for p in pts]
-            if pts:
-                ax.plot(xs, [p[2] for p in pts], label=label, color=color, linewidth=1.4)
-                drawn += 1
-        if references and metric == RETURN:
-            _reference_lines(ax, runs)
-        ax.set_xlabel("env steps (all actors)" if axis == "steps" else
-                      f"wall time ({'min' if minutes else 's'} since the run's first metrics)")
-        ax.set_ylabel(LABELS.get(metric, metric))
-        if len(panels) > 1:
-            ax.set_title(f"{TITLES.get(metric, metric)} against {'env steps' if axis == 'steps' else 'wall time'}",
-                         fontsize=10)
-        ax.grid(alpha=0.3)
+        drawn += _draw_panel(ax, panel, runs, labels, colors, minutes, references, titled=len(panels) > 1)
     if not drawn:
-        names = sorted(set().union(*(r.names() for r in runs)))
-        raise PlotError(f"nothing to plot: the Metrics messages of {[str(s) for s in sources]} hold none of the "
-                        f"plotted metrics on these axes (a run without learner/env_steps, such as an offline one, "
-                        f"has no env-step axis: try --metric NAME --x time); the metrics there are: "
-                        f"{', '.join(names) or 'none'}")
-    if len(panels) == 1:  # one panel (the README's figure): the legend inside, the title above
+        raise _nothing_to_plot(sources, runs)
+    _lay_out(fig, len(panels), title)
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out)
+    return fig
+
+
+def _figure(n_panels: int):
+    """An empty Agg figure sized for ``n_panels`` (one wide panel, or a grid two across); (fig, rows, cols)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    cols = 1 if n_panels == 1 else 2
+    rows = math.ceil(n_panels / cols)
+    fig = Figure(figsize=(8, 4.5) if n_panels == 1 else (13, 3.4 * rows), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig, rows, cols
+
+
+def _draw_panel(ax, panel: tuple[str, str], runs: list[RunCurves], labels: list[str], colors: list[str],
+                minutes: bool, references: bool, titled: bool) -> int:
+    """One metric against one axis for every run (and the reference lines on a return panel); returns how
+    many runs had points to draw."""
+    metric, axis = panel
+    drawn = 0
+    for run, label, color in zip(runs, labels, colors):
+        pts = run.points(metric)
+        if axis == "steps":
+            pts = [p for p in pts if math.isfinite(p[1])]
+            xs = [p[1] for p in pts]
+        else:
+            xs = [(p[0] - run.t0_ns) / (60e9 if minutes else 1e9) for p in pts]
+        if pts:
+            ax.plot(xs, [p[2] for p in pts], label=label, color=color, linewidth=1.4)
+            drawn += 1
+    if references and metric == RETURN:
+        _reference_lines(ax, runs)
+    ax.set_xlabel("env steps (all actors)" if axis == "steps" else
+                  f"wall time ({'min' if minutes else 's'} since the run's first metrics)")
+    ax.set_ylabel(LABELS.get(metric, metric))
+    if titled:
+        ax.set_title(f"{TITLES.get(metric, metric)} against {'env steps' if axis == 'steps' else 'wall time'}",
+                     fontsize=10)
+    ax.grid(alpha=0.3)
+    return drawn
+
+
+def _nothing_to_plot(sources: Sequence[str | Path], runs: list[RunCurves]) -> PlotError:
+    names = sorted(set().union(*(r.names() for r in runs)))
+    return PlotError(f"nothing to plot: the Metrics messages of {[str(s) for s in sources]} hold none of the "
+                     f"plotted metrics on these axes (a run without learner/env_steps, such as an offline one, "
+                     f"has no env-step axis: try --metric NAME --x time); the metrics there are: "
+                     f"{', '.join(names) or 'none'}")
+
+
+def _lay_out(fig, n_panels: int, title: str | None) -> None:
+    """The legend and the title, and the panels fit around them."""
+    if n_panels == 1:  # one panel (the README's figure): the legend inside, the title above
         fig.axes[0].legend(fontsize=8, loc="lower right")
         if title:
             fig.axes[0].set_title(title, fontsize=10)
@@ -301,10 +329,6 @@ def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, 
         if title:
             fig.suptitle(title, fontsize=11)
         fig.tight_layout(rect=(0, 0, 1, top))
-    if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out)
-    return fig
 
 
 def _legend_entries(fig) -> tuple[list, list[str]]:
