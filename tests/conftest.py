@@ -12,16 +12,20 @@ from tests.helpers import free_port
 
 
 @pytest.fixture(autouse=True, scope="session")
-def _own_credentials_dir(tmp_path_factory):
+def _own_credentials_and_cache_dirs(tmp_path_factory):
     """The suite's runs write and find their bus credentials in a folder of their own, never the user's
-    (``$LANEBUS_CREDENTIALS_DIR``; subprocesses inherit it); tests that need one of their own set it again."""
-    before = os.environ.get("LANEBUS_CREDENTIALS_DIR")
+    (``$LANEBUS_CREDENTIALS_DIR``; subprocesses inherit it), and share one reference cache of their own
+    (``$LANEBUS_CACHE_DIR``: the references' results on the same env and seeds are computed once per session);
+    tests that need one of their own set it again."""
+    before = {k: os.environ.get(k) for k in ("LANEBUS_CREDENTIALS_DIR", "LANEBUS_CACHE_DIR")}
     os.environ["LANEBUS_CREDENTIALS_DIR"] = str(tmp_path_factory.mktemp("credentials"))
+    os.environ["LANEBUS_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
     yield
-    if before is None:
-        os.environ.pop("LANEBUS_CREDENTIALS_DIR", None)
-    else:
-        os.environ["LANEBUS_CREDENTIALS_DIR"] = before
+    for key, value in before.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
 
 
 @pytest.fixture
@@ -39,27 +43,44 @@ def router(endpoint):
 
 # ---- Tiers, assigned here and nowhere else -------------------------------------------------------------------
 # `python -m pytest` (what CI runs) runs every test; `python -m pytest -m "not slow"` is the edit loop's quick tier,
-# in which no test starts a training run: the guard below fails a quick test that starts `lanebus train`, a learner,
-# an actor, `collect` or `learn` process, so a test that does must be listed here.
+# in which no test starts a training run. The guard below holds the quick tier to that: a quick test may start a
+# `train`, `learner`, `actor`, `collect` or `learn` process only to see it refuse (exit 1 or 2 on its own: a bad
+# option, no router, no coordinator); one that finishes, is stopped by a signal, or is still running when the test
+# ends fails the test, naming the command. A test that starts a training run is listed here (a file, or one test's
+# node id).
 SLOW = (
     "tests/test_wheel_install.py",
     "tests/actors/test_collect.py",
-    "tests/deploy/observe/test_monitor_terminal.py",
-    "tests/deploy/launch/test_multi_host.py",
+    "tests/common/bus/test_shipped_zenoh_configs.py::test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identity",
     "tests/deploy/launch/test_actor_restart.py",
-    "tests/deploy/launch/test_recorder_restart.py",
-    "tests/deploy/launch/test_resume_run.py",
-    "tests/deploy/launch/test_stalls.py",
+    "tests/deploy/launch/test_coordinator.py::test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted",
+    "tests/deploy/launch/test_cores.py",
+    "tests/deploy/launch/test_distributed.py",
+    "tests/deploy/launch/test_launcher_killed.py",
     "tests/deploy/launch/test_learner_restart.py",
-    "tests/system/test_lane_switch_learning.py",
-    "tests/system/test_policy_gradient_learning.py",
-    "tests/system/test_fuzz_bus.py",
-    "tests/system/test_offline_learning.py",
-    "tests/system/test_search_learning.py",
+    "tests/deploy/launch/test_multi_host.py",
+    "tests/deploy/launch/test_recorder_restart.py",
+    "tests/deploy/launch/test_remote_recorder.py",
+    "tests/deploy/launch/test_resume_run.py",
+    "tests/deploy/launch/test_router.py",
+    "tests/deploy/launch/test_sigint.py",
+    "tests/deploy/launch/test_stalled_subscriber.py",
+    "tests/deploy/launch/test_stalls.py",
+    "tests/deploy/observe/test_monitor_terminal.py",
+    "tests/learner/policy_gradient/test_staleness.py",
+    "tests/system/test_actor_selection.py",
     "tests/system/test_cartpole_learning.py",
+    "tests/system/test_fuzz_bus.py",
+    "tests/system/test_lane_switch_learning.py",
+    "tests/system/test_lane_switch_smoke.py::test_lane_switch_train_smoke_run",
+    "tests/system/test_lane_switch_smoke.py::test_a_masked_ppo_run_archives_every_mask_and_acts_within_them",
+    "tests/system/test_offline_learning.py::test_offline_cql_learns_cartpole_from_an_archive",
+    "tests/system/test_policy_gradient_learning.py",
+    "tests/system/test_search_learning.py",
 )
 
 _TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}
+_REFUSALS = (1, 2)  # the exit codes of a command that refused to start (argparse's 2, a role's one-line error's 1)
 
 
 def _tier_slow(nodeid: str) -> bool:
@@ -72,10 +93,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.slow)
 
 
-def _starts_a_training_run(args) -> str | None:
+def _training_command(args) -> str | None:
     argv = [str(a) for a in (args if isinstance(args, (list, tuple)) else str(args).split())]
     for i, a in enumerate(argv):
-        if a.endswith("lanebus.deploy.cli") or a.endswith("/lanebus"):
+        if a.endswith("lanebus.deploy.cli") or a.endswith("/lanebus") or a == "lanebus":
             verb = next((x for x in argv[i + 1:] if not x.startswith("-")), "")
             if verb in _TRAINING_VERBS:
                 return " ".join(argv[i:i + 4])
@@ -84,21 +105,26 @@ def _starts_a_training_run(args) -> str | None:
 
 @pytest.fixture(autouse=True)
 def _quick_tier_starts_no_training_run(request, monkeypatch):
-    """A quick-tier test that starts a training run fails, naming the command: tier it slow in SLOW above."""
+    """In the quick tier, every `train`/`learner`/`actor`/`collect`/`learn` process a test starts must refuse:
+    exit 1 or 2 by itself. Anything else is a training run: list the test in SLOW above."""
     if request.node.get_closest_marker("slow"):
         yield
         return
     import subprocess as sp
 
+    started = []  # (command, process)
     real = sp.Popen
 
     class Guarded(real):
         def __init__(self, args, *a, **kw):
-            started = _starts_a_training_run(args)
-            if started:
-                raise AssertionError(f"{request.node.nodeid} starts a training run ({started}) in the quick tier: "
-                                     "list it in SLOW in tests/conftest.py")
             super().__init__(args, *a, **kw)
+            command = _training_command(args)
+            if command:
+                started.append((command, self))
 
     monkeypatch.setattr(sp, "Popen", Guarded)  # train() in the test's own process starts its roles through it too
     yield
+    for command, proc in started:
+        assert proc.poll() in _REFUSALS, (
+            f"{request.node.nodeid} ran a training process in the quick tier ({command}: exit code "
+            f"{proc.returncode}): list it in SLOW in tests/conftest.py")

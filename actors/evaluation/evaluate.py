@@ -188,7 +188,16 @@ def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) ->
     # what the policy observes does not change how the references drive: one cache for every observation
     env = {k: v for k, v in to_dict(cfg.env).items() if k not in ("observation", "vehicles")}
     key = json.dumps({"env": env, "seeds": seeds, "names": names}, sort_keys=True).encode()
-    return Path(cfg.out) / ".references" / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
+    return reference_cache_dir() / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
+
+
+def reference_cache_dir() -> Path:
+    """Where the references' results are kept between runs: ``$LANEBUS_CACHE_DIR/references``, else
+    ``$XDG_CACHE_HOME/lanebus/references`` (``~/.cache/lanebus/references``). A result is keyed by the env's
+    config, the seeds, the policies and the code they drive with, so every run folder of a user shares it."""
+    if os.environ.get("LANEBUS_CACHE_DIR"):
+        return Path(os.environ["LANEBUS_CACHE_DIR"]) / "references"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lanebus" / "references"
 
 
 def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
