@@ -4,7 +4,7 @@ disagree is refused (a WireError the Bus counts), never kept; NaN or inf ("not m
 import pytest
 
 from lanebus.common.bus import wire
-from lanebus.deploy.launch.launcher import _Watch
+from lanebus.deploy.launch.supervision import _Watch
 
 
 def test_the_launcher_keeps_only_metrics_it_can_use():
