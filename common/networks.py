@@ -11,25 +11,18 @@ import math
 
 import numpy as np
 import torch
-from threadpoolctl import threadpool_limits
 from torch import nn
 
-__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "set_single_thread", "masked_logits",
+from lanebus.common.threads import limit_torch, single_thread_requested
+
+__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "masked_logits",
            "OneObservation"]
+
+if single_thread_requested():  # a role asked for one thread before torch came in
+    limit_torch()
 
 # what a ruled-out action's logit becomes: exp() of it is 0 and 0 * it is 0 (with -inf the entropy would be NaN)
 MASKED_LOGIT = -1e9
-
-
-def set_single_thread() -> None:
-    """Processes are the unit of parallelism: one torch thread each, and one thread for numpy's BLAS
-    (OpenBLAS would otherwise split a product of the learner's hand-written gradient over every core)."""
-    threadpool_limits(1)
-    torch.set_num_threads(1)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # already set once in this process
-        pass
 
 
 def masked_logits(logits: torch.Tensor, mask) -> torch.Tensor:

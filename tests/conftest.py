@@ -47,10 +47,14 @@ def router(endpoint):
 # `train`, `learner`, `actor`, `collect` or `learn` process only to see it refuse (exit 1 or 2 on its own: a bad
 # option, no router, no coordinator); one that finishes, is stopped by a signal, or is still running when the test
 # ends fails the test, naming the command. A test that starts a training run is listed here (a file, or one test's
-# node id).
+# node id), and so is a test that spends most of a minute on simulation (whole-episode comparisons with stock
+# highway-env, the expert's reference episodes).
 SLOW = (
     "tests/test_wheel_install.py",
     "tests/actors/test_collect.py",
+    "tests/common/envs/test_fast_sim.py::test_the_kinematics_observation_is_the_stock_array",
+    "tests/common/envs/test_fast_sim.py::test_whole_episodes_equal_stock_highway_env",
+    "tests/common/envs/test_lane_switch.py::test_the_expert_beats_every_constant_policy_on_fixed_seeds",
     "tests/common/bus/test_shipped_zenoh_configs.py::test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identity",
     "tests/deploy/launch/test_actor_restart.py",
     "tests/deploy/launch/test_coordinator.py::test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted",

@@ -215,13 +215,22 @@ def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
         return results
 
 
+SPAWN_EPISODES = 8  # episodes a worker process must play to earn its start (importing torch and the env)
+
+
+def _worker_count(episodes: int) -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    return max(1, min(8, cores, episodes // SPAWN_EPISODES))
+
+
 def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool = False, processes: int = 0,
                  cache: bool = True) -> list[EvalResult]:
     """The trained greedy policy (if ``checkpoint``) and every reference, on seeds eval.seed + k.
 
-    ``processes``: worker processes (0: one per core, at most 8); ``progress``: show a progress bar.
+    ``processes``: worker processes (0: one per core, at most 8, and none for an evaluation of fewer than
+    SPAWN_EPISODES episodes per worker, which plays faster here than workers start); ``progress``: a progress bar.
+    Every episode is seeded, so the results are the same whichever process plays it.
     """
-    processes = processes or min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
     env = make_env(cfg.env)
     refs = reference_specs(env)
     env.close()
@@ -230,6 +239,7 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     cached = json.loads(cache_path.read_text()) if cache and cache_path.is_file() else None
     policies = ([(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)))] if checkpoint else []) \
         + ([] if cached else refs)
+    processes = processes or _worker_count(len(seeds) * len(policies))
     chunk = max(1, math.ceil(len(seeds) / max(1, processes)))
     cfg_json = json.dumps(to_dict(cfg))
     bar = tqdm(total=len(seeds) * (len(policies) + (len(refs) if cached else 0)), unit="ep", desc="eval",

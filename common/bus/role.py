@@ -24,7 +24,7 @@ import time
 
 from lanebus.common.bus import keys, wire
 from lanebus.common.bus.session import Bus
-from lanebus.common.networks import set_single_thread
+from lanebus.common.threads import set_single_thread
 
 __all__ = ["Role"]
 

@@ -33,7 +33,7 @@ from lanebus.common.bus.weights import save_checkpoint, to_message
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import dumps_json, to_dict
 from lanebus.common.envs.factory import env_spec, make_env
-from lanebus.common.networks import set_single_thread
+from lanebus.common.threads import set_single_thread
 from lanebus.learner.dqn.replay_buffer import ReplayBuffer
 from lanebus.learner.dqn.trainer import QNetworks
 

@@ -9,7 +9,7 @@ parameter's ``.grad``; the optimizer then steps as usual, in torch. At these siz
 time is its dispatch, several times numpy's, while the products take the same time in either BLAS
 (with FlatAdam's direct kernel call, an update taken alone runs at 2.55 of SB3's rate against 2.38:
 ``bench/learner_throughput.py``'s "one update a call" line beside the code before, README "Speed").
-numpy's BLAS runs on one thread, as torch does: :func:`lanebus.common.networks.set_single_thread` sets both.
+numpy's BLAS runs on one thread, as torch does: :func:`lanebus.common.threads.set_single_thread` sets both.
 
 Shapes, with h_0 = x flattened, z_i = h_i W_i^T + b_i and h_{i+1} = relu(z_i) for the trunk:
 
