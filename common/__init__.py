@@ -6,6 +6,7 @@
     archive/    MCAP archives: writing, reading, pieces and the run folder
     networks    the MLPs that actors and learners share
     perturbation  seeded parameter perturbations for policy search
+    threads     one thread per process for numpy's BLAS and torch
 
 Nothing here imports from ``lanebus.actors``, ``lanebus.learner`` or ``lanebus.deploy``.
 """
