@@ -55,7 +55,7 @@ import json, sys, time
 import numpy as np
 from lanebus.common.config import EnvConfig
 from lanebus.common.envs.factory import make_env, stay_action
-from lanebus.common.networks import set_single_thread
+from lanebus.common.threads import set_single_thread
 set_single_thread()
 seconds, seed, env_id = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 env = make_env(EnvConfig(id=env_id), seed=seed)

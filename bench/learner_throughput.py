@@ -103,7 +103,7 @@ def sb3_updates(obs, actions, rewards, updates: int, batch: int) -> float:
 def part_updates(args) -> dict:
     import torch
 
-    from lanebus.common.networks import set_single_thread
+    from lanebus.common.threads import set_single_thread
 
     set_single_thread()
     obs, actions, rewards = _random_transitions(10_000, (5, 5), 3, seed=0)

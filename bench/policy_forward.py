@@ -30,7 +30,8 @@ import torch
 
 from lanebus.common.config import EnvConfig
 from lanebus.common.envs.factory import make_env, stay_action
-from lanebus.common.networks import OneObservation, policy_network, q_network, set_single_thread
+from lanebus.common.networks import OneObservation, policy_network, q_network
+from lanebus.common.threads import set_single_thread
 
 
 def torch_argmax(net, obs) -> int:

@@ -10,6 +10,7 @@ to a router with gossip off. Prints how many of the N arrived.
 
 from __future__ import annotations
 
+import argparse
 import json
 import socket
 import subprocess
@@ -70,7 +71,10 @@ def run_case(hub_mode: str, node_mode: str, gossip: str, n: int) -> int:
 
 
 def main() -> int:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("messages", nargs="?", type=int, default=1000,
+                        help="reliable messages the publisher puts at once after opening its session (default: 1000)")
+    n = parser.parse_args().messages
     results = {name: run_case(h, m, g, n) for name, h, m, g in CASES}
     for name, got in results.items():
         print(f"{name:<34} {got:>5}/{n} delivered ({got / n:.0%})")
