@@ -1,0 +1,209 @@
+"""bench/report.py's parsers: each stage's figures read out of its tool's own output (a run folder's
+summary.json and config.json, a bench's JSON or printed summary, pytest's closing line, the pictures the tools
+wrote), turned into the page's rows; a figure that is not there raises StageError saying why."""
+
+from __future__ import annotations
+
+import json
+import re
+import statistics
+from collections.abc import Callable
+from pathlib import Path
+
+from report_core import Result, Row, StageError, duration, yes
+
+
+# ---- the learning runs ------------------------------------------------------------------------------------------
+def _run_dir(out: Path, run: str) -> Path:
+    found = sorted(out.glob(f"{run}-*/summary.json"))
+    if not found:
+        raise StageError(f"no {run}-*/summary.json under {out}")
+    return found[-1].parent
+
+
+def _fmt_ret(r: dict) -> str:
+    return f"{r['mean_return']:.2f} ± {r['stderr_return']:.2f}"
+
+
+def parse_default_run(res: Result, ctx: dict) -> list[Row]:
+    from lanebus.actors.evaluation.evaluate import EvalResult, compare
+
+    run_dir = _run_dir(ctx["runs"], "report-default")
+    ctx["default_run_dir"] = run_dir
+    summary = json.loads((run_dir / "summary.json").read_text())
+    config = json.loads((run_dir / "config.json").read_text())
+    by = {r["policy"]: r for r in summary["eval"]}
+    greedy_name = next(p for p in by if p.endswith("(greedy)"))
+    greedy, stay = by[greedy_name], by["always-stay"]
+    n = greedy["episodes"]
+    steps = int(summary["learner"]["learner/env_steps"])
+    cmd = ctx["shown"]["default-run"]
+    seeds = f"{n} seeds {config['eval']['seed']}–{config['eval']['seed'] + n - 1}"
+    budget = f"budget {config['steps']} env steps, {config['actors']} actors"
+    rows = [Row(f"{greedy_name}, greedy return on {seeds} ({budget})",
+                f"{_fmt_ret(greedy)}; crashed in {round(greedy['crash_rate'] * n)} of {n}; "
+                f"{greedy['mean_speed']:.2f} m/s; {greedy['lane_changes']:.1f} lane changes",
+                "beats always-stay (rows below)", "—", cmd)]
+    for name in ("always-stay", "expert", "random"):
+        if name in by:
+            r = by[name]
+            rows.append(Row(f"{name}, same seeds", f"{_fmt_ret(r)}; crashed in {round(r['crash_rate'] * n)} of {n}; "
+                            f"{r['mean_speed']:.2f} m/s", "— (reference)", "—", cmd))
+    a, b = EvalResult(**greedy), EvalResult(**stay)
+    diff, se, verdict = compare(a, b)
+    rows.append(Row(f"{greedy_name} − always-stay, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
+                    "beats by > 1 return point and > 2 paired s.e. (the learning test)",
+                    yes(verdict == "beats" and diff > 1.0), cmd))
+    if "expert" in by:
+        diff, se, verdict = compare(a, EvalResult(**by["expert"]))
+        rows.append(Row(f"{greedy_name} − expert, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
+                        "≥ −1 (README: a default run ends about half a point below the expert)",
+                        yes(diff >= -1.0), cmd))
+    crashes = round(greedy["crash_rate"] * n)
+    rows.append(Row(f"{greedy_name} crash rate", f"{greedy['crash_rate']:.2%} ({crashes} of {n})",
+                    "≤ 2% (the learning test)", yes(greedy["crash_rate"] <= 0.02), cmd))
+    dv = greedy["mean_speed"] - stay["mean_speed"]
+    rows.append(Row(f"{greedy_name} speed − always-stay's", f"{dv:+.2f} m/s", "> +1 m/s (the learning test)",
+                    yes(dv > 1.0), cmd))
+    rows.append(Row("training time; the whole command",
+                    f"{summary['train_seconds']:.0f} s for {steps} env steps "
+                    f"({summary['learner'].get('learner/steps_per_s', 0):.0f} env steps/s); {duration(res.seconds)} "
+                    "with the evaluation", "— (README: 122–142 s of training on a quiet hour)", "—", cmd))
+    return rows
+
+
+def parse_cartpole(res: Result, ctx: dict) -> list[Row]:
+    run_dir = _run_dir(ctx["runs"], "report-cartpole")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    greedy = next(r for r in summary["eval"] if r["policy"].endswith("(greedy)"))
+    steps = int(summary["learner"]["learner/env_steps"])
+    return [Row(f"CartPole-v1 DQN, greedy return on {greedy['episodes']} seeds", f"{_fmt_ret(greedy)} "
+                f"({steps} env steps, {summary['train_seconds']:.0f} s of training)",
+                "≥ 400 (the learning test; 500 is the cap)", yes(greedy["mean_return"] >= 400),
+                ctx["shown"]["cartpole"])]
+
+
+def parse_curves(res: Result, ctx: dict) -> list[Row]:
+    path = ctx["figures"] / "results_curves.png"
+    if not path.is_file() or path.stat().st_size == 0:
+        raise StageError(f"lanebus plot wrote no {path}")
+    ctx["images"]["curves"] = path
+    return []
+
+
+def parse_driving(res: Result, ctx: dict) -> list[Row]:
+    from PIL import Image
+
+    gif = ctx["work"] / "driving.gif"
+    if not gif.is_file():
+        raise StageError(f"lanebus eval --video wrote no {gif}")
+    m = re.search(r"video: .*\((\d+) frames, (\d+) steps, return ([-\d.]+)\)", res.stdout + res.stderr)
+    with Image.open(gif) as im:
+        n = im.n_frames
+        picks = sorted({0, n // 3, 2 * n // 3, n - 1})
+        frames = []
+        for i in picks:
+            im.seek(i)
+            frames.append(im.convert("RGB"))
+    w, h = frames[0].size
+    gap = 6
+    strip = Image.new("RGB", (w, len(frames) * h + (len(frames) - 1) * gap), "white")
+    for k, frame in enumerate(frames):
+        strip.paste(frame, (0, k * (h + gap)))
+    path = ctx["figures"] / "results_driving.png"
+    strip.save(path)
+    ctx["images"]["driving"] = path
+    ctx["driving_note"] = (f"frames {', '.join(str(i + 1) for i in picks)} of {n}" +
+                           (f"; the episode: {m.group(2)} steps, return {m.group(3)}" if m else ""))
+    return []
+
+
+# ---- the speed benches and the suite --------------------------------------------------------------------------
+def parse_env_speed(res: Result, ctx: dict) -> list[Row]:
+    med = {s: float(v) for s, v in re.findall(r"^(stock|fast)\s*: median\s+([\d.]+) steps/s", res.stdout, re.M)}
+    m = re.search(r"ratio fast/stock: median ([\d.]+)x, min ([\d.]+)x, max ([\d.]+)x", res.stdout)
+    if len(med) != 2 or not m:
+        raise StageError("bench/env_speed.py printed no medians")
+    ratio = float(m.group(1))
+    cmd = ctx["shown"]["env-speed"]
+    return [Row("env steps/s, lanebus's fast simulator (whole env.step)", f"{med['fast']:.1f}", "—", "—", cmd),
+            Row("env steps/s, highway-env's stock code, the same episodes", f"{med['stock']:.1f}", "—", "—", cmd),
+            Row("fast ÷ stock", f"{ratio:.2f}× ({m.group(2)}–{m.group(3)}×)", "≥ 2×", yes(ratio >= 2.0), cmd)]
+
+
+def parse_updates(res: Result, ctx: dict) -> list[Row]:
+    data = json.loads((ctx["work"] / "learner_updates.json").read_text())["updates"]
+    r = data["ratios"]["lanebus"]
+    med = statistics.median(r)
+    return [Row("DQN updates/s ÷ stable-baselines3's, one thread",
+                f"{med:.2f} ({min(r):.2f}–{max(r):.2f}); lanebus {statistics.median(data['lanebus']):,.0f}/s, "
+                f"SB3 {statistics.median(data['sb3']):,.0f}/s", "≥ 1.5", yes(med >= 1.5), ctx["shown"]["updates"])]
+
+
+def parse_ingest(res: Result, ctx: dict) -> list[Row]:
+    data = json.loads((ctx["work"] / "learner_ingest.json").read_text())["ingest"]
+    rate, lost = data["transitions_per_s"], not data["nothing_lost"]
+    return [Row("transitions/s the learner takes in while it trains (2 synthetic actors)",
+                f"{rate:,.0f}; nothing lost: {'no' if lost else 'yes'}", "≥ 100,000, nothing lost",
+                yes(rate >= 100_000 and not lost), ctx["shown"]["ingest"])]
+
+
+def parse_efficiency(res: Result, ctx: dict) -> list[Row]:
+    table = json.loads((ctx["work"] / "efficiency" / "actor_efficiency.json").read_text())
+    rows = []
+    for n in ctx["efficiency_ns"]:
+        t = table[f"lanebus/{n}"]
+        rate = statistics.median(x["steps_per_s"] for x in t["runs"])
+        bare = statistics.median(x["steps_per_s"] for x in t["bare"])
+        rs = t["ratios"]
+        actors, bares = f"{n} actor{'s' if n > 1 else ''}", f"{n} bare env process{'es' if n > 1 else ''}"
+        rows.append(Row(f"actor efficiency, {actors} ÷ {bares}",
+                        f"{t['ratio_median']:.2f} ({min(rs):.2f}–{max(rs):.2f}); {rate:.1f} against {bare:.1f} "
+                        f"env steps/s; by the cores' share {t['share_median']:.2f}", "≥ 0.9",
+                        yes(t["ratio_median"] >= 0.9), ctx["shown"]["actor-efficiency"]))
+    return rows
+
+
+def parse_broadcast(res: Result, ctx: dict) -> list[Row]:
+    import numpy as np
+
+    data = json.loads((ctx["work"] / "broadcast" / "broadcast_latency.json").read_text())
+    rows = []
+    for n in ctx["broadcast_ns"]:
+        d = data[str(n)]
+        if not d["applied"]:
+            raise StageError(f"no weight loads measured with {n} actors")
+        p50, p99 = np.percentile(d["applied"], 50), np.percentile(d["applied"], 99)
+        every = (f"; in every actor {np.percentile(d['every'], 50):.1f} / {np.percentile(d['every'], 99):.1f} ms"
+                 if d["every"] else "")
+        rows.append(Row(f"weight broadcast, publish → applied, p50 / p99, {n} actors (CartPole)",
+                        f"{p50:.1f} / {p99:.1f} ms over {len(d['applied'])} loads{every}", "p50 < 10 ms",
+                        yes(p50 < 10.0), ctx["shown"]["broadcast"]))
+    return rows
+
+
+def parse_sb3(res: Result, ctx: dict) -> list[Row]:
+    data = json.loads((ctx["work"] / "sb3" / "sb3_side_by_side.json").read_text())
+    ratio, diff, se = data["ratio"], data["return_difference"], data["return_difference_se"]
+    steps = data["runs"][0]["sb3"]["steps"]
+    return [Row(f"wall time to SB3's final return (DQN, {steps} env steps each)",
+                f"{ratio:.2f} of SB3's training time; return lanebus − SB3 {diff:+.2f} ± {se:.2f}",
+                "≤ 0.5 of its time, return not below (> −2 s.e.)", yes(ratio <= 0.5 and diff > -2 * se),
+                ctx["shown"]["sb3"])]
+
+
+def parse_pytest(key: str) -> Callable[[Result, dict], list[Row]]:
+    def parse(res: Result, ctx: dict) -> list[Row]:
+        m = None
+        for m in re.finditer(r"^=+ (.*?) in ([\d.]+)s(?: \([\d:]+\))? =+\s*$", res.stdout, re.M):
+            pass
+        if m is None:
+            raise StageError("pytest printed no closing line")
+        counts = m.group(1)
+        ok = res.rc == 0 and " failed" not in counts and " error" not in counts
+        if res.rc not in (0, 1):
+            raise StageError(f"pytest exited {res.rc}: {counts}")
+        return [Row(f"`{ctx['shown'][key]}`", f"{duration(float(m.group(2)))} of pytest "
+                    f"({duration(res.seconds)} for the command): {counts}", "every test passes", yes(ok),
+                    ctx["shown"][key])]
+    return parse
