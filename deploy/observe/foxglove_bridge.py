@@ -29,9 +29,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from lanebus.common.bus import keys, wire
+from lanebus.common.bus.credentials import Credential, RunCredentials
 from lanebus.common.bus.session import Bus
 from lanebus.common.config import BusConfig
-from lanebus.common.bus.credentials import Credential, RunCredentials
 from lanebus.common.config.options import check_ranges, from_dict, option, overrides_from_args
 from lanebus.deploy.observe.monitor import check_run_flag
 

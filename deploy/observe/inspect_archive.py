@@ -17,8 +17,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from lanebus.common.bus import keys, wire
 from lanebus.common.archive.mcap_file import check_archive, finished_cleanly, read_messages, read_metadata, summarize
+from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import MAX_SEQ_JUMP
 
 __all__ = ["inspect_archive"]
