@@ -3,7 +3,7 @@
 # The run's name is LANEBUS_RUN (default "compose"); the learner accepts actor ids 0..LANEBUS_ACTOR_IDS-1, and
 # every actor is handed a free one by the coordinator, so `--scale actor=N` needs nothing else. The run folder
 # and the archive (runs/<run>/archive.mcap) land on the named volume `runs`. The router admits anyone on the
-# compose network (plain config); deploy/README.md says how to switch to user/password and access control.
+# compose network (plain config); docs/deploying.md says how to switch to user/password and access control.
 x-lanebus: &lanebus
   image: lanebus:latest
   build:

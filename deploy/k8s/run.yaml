@@ -1,6 +1,6 @@
 # The run every pod joins: its name (change it for each run), and how many actor ids the learner accepts.
 # Before `kubectl apply -f deploy/k8s/`, create the Secret the pods mount at /etc/lanebus/secrets
-# (deploy/README.md, "Kubernetes"):
+# (docs/deploying.md, "Kubernetes"):
 #   kubectl create secret generic lanebus-secrets --from-file=secrets/
 # with secrets/users.txt (the router's `identity:password` lines) and the filled client configs
 # secrets/client-{coordinator,learner,actor,recorder,monitor}.json5 (copies of deploy/zenoh/client-*.json5).

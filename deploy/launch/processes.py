@@ -92,7 +92,7 @@ class RoleStarter:
         if own != cfg.bus.config_file:  # its own identity's client file, beside the coordinator's
             if not Path(own).is_file():
                 raise RunFailed(f"--bus.config-file {cfg.bus.config_file}: the {identity} this run starts presents "
-                                f"its own identity's file, {own}, which is not there (deploy/README.md)")
+                                f"its own identity's file, {own}, which is not there (docs/multi-host.md)")
             extra = ["--bus.config-file", own, *extra]
         if cores is not None:  # every start of a role, restarts included, on the same cores
             on = cores.learner if role == "learner" else cores.recorder if role == "record" else \

@@ -1,7 +1,7 @@
 """``lanebus router``: a Zenoh router on its own, for runs that span hosts or follow one another.
 
 It is the router `lanebus train` embeds, without a run: it listens on ``--bus.listen``, applies
-``--bus.config-file`` (TLS, user/password, access control; see deploy/README.md) when given, and
+``--bus.config-file`` (TLS, user/password, access control; see docs/deploying.md) when given, and
 stays up across runs until Ctrl-C or SIGTERM. `lanebus train --bus.connect ENDPOINT` then uses it
 (``--bus.router external``, the default when --bus.connect is given and --bus.listen is not), and
 roles started by hand on any host join a run by connecting to it. Without a config file it admits

@@ -78,7 +78,7 @@ def config_files() -> dict[str, str]:
         head = (f"// lanebus Zenoh router config: {what}\n"
                 f"//   lanebus router --bus.config-file deploy/zenoh/{name} --bus.listen {protocol}/0.0.0.0:{PORT}\n"
                 f"// (--bus.listen replaces listen.endpoints below.) Paths are relative to the directory the router\n"
-                f"// starts in; deploy/README.md says how to make the secrets.\n{_GENERATED}\n")
+                f"// starts in; docs/deploying.md says how to make the secrets.\n{_GENERATED}\n")
         files[name] = head + json.dumps(_router(*args), indent=2) + "\n"
     for identity in DEPLOY_IDENTITIES:
         for mtls in (False, True):
