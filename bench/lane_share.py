@@ -4,8 +4,8 @@ For each run folder given, the checkpoint's greedy policy plays the run's own ev
 (``--eval.seed`` + k, k < ``--episodes``) on the run's env (its config.json, the guard and
 observation included); ``--expert`` adds the rule-based expert on the same seeds. At every decision
 step it counts the ego's lane (0 is the leftmost) and the action taken, and how many lane changes
-the guard refused (``info["guarded"]``), and the mean return. The README's guard table uses it to
-tell PPO's two end points apart: the runs about 1 below the expert spend 5-7% of their steps in the
+the guard refused (``info["guarded"]``), and the mean return. It tells apart runs that end at the
+same return by where they drive: a policy that keeps to the outer lanes spends few of its steps in the
 middle lane.
 
 ``--every K`` also plays the weights the run's archive recorded (every broadcast, with the default

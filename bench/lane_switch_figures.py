@@ -1,9 +1,8 @@
-"""The README's lane-switching figures: each algorithm's training run, its evaluation beside every reference.
+"""Lane switching for every algorithm: each one's training run, its evaluation beside every reference.
 
 Runs `lanebus train` for each experiment one after another (each uses every
 core), or with ``--collect`` only reads run folders already there, then prints
-a markdown table (greedy policy and references on the same fixed seeds, 100 by default and 30
-when the README's tables were taken; mean
+a markdown table (greedy policy and references on the same fixed seeds, 100 by default; mean
 ± standard error, crash rate, mean speed, lane changes) and draws the learning
 curves into a PNG (deploy/observe/plot.py, as `lanebus plot` does).
 
@@ -27,8 +26,9 @@ from lanebus.deploy.observe.plot import plot_archives
 
 CURVES_TITLE = "lane switching: mean return of the last 20 episodes"
 
-# name -> `lanebus train` flags; "default" is each algorithm's default budget (16000 env steps). The long DQN
-# runs keep their last weights (--eval.select-every 0), as they did when the README's table was measured.
+# name -> `lanebus train` flags; "default" is each algorithm's default budget (16000 env steps). Most long DQN
+# runs keep their last weights (--eval.select-every 0), as the long recipes in deploy/configs/ do
+# (docs/algorithms.md, "Which weights the checkpoint keeps").
 EXPERIMENTS = {
     "default": {algo: ["--algo", algo] for algo in ("dqn", "reinforce", "ppo", "hillclimb", "es")},
     "long": {

@@ -1,6 +1,6 @@
 """The project's current figures in one page: runs the learning references and the benchmarks, rewrites docs/results.md.
 
-One command measures every figure the README reports, each beside its goal, and writes them into one
+One command measures every figure the documentation reports, each beside its goal, and writes them into one
 generated page (``--out``, default docs/results.md) with the pictures beside it (docs/figures/results_*.png):
 
 - **Learning**: the default ``lanebus train`` (DQN on lanebus/LaneSwitch-v0 at its default budget), its

@@ -57,7 +57,7 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
     if "expert" in by:
         diff, se, verdict = compare(a, EvalResult(**by["expert"]))
         rows.append(Row(f"{greedy_name} − expert, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
-                        "≥ −1 (README: a default run ends about half a point below the expert)",
+                        "≥ −1 (within a return point of the expert)",
                         yes(diff >= -1.0), cmd))
     crashes = round(greedy["crash_rate"] * n)
     rows.append(Row(f"{greedy_name} crash rate", f"{greedy['crash_rate']:.2%} ({crashes} of {n})",
@@ -68,7 +68,7 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
     rows.append(Row("training time; the whole command",
                     f"{summary['train_seconds']:.0f} s for {steps} env steps "
                     f"({summary['learner'].get('learner/steps_per_s', 0):.0f} env steps/s); {duration(res.seconds)} "
-                    "with the evaluation", "— (README: 122–142 s of training on a quiet hour)", "—", cmd))
+                    "with the evaluation", "—", "—", cmd))
     return rows
 
 

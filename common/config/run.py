@@ -75,7 +75,7 @@ class EvalConfig:
 
 @dataclass(frozen=True)
 class RecordConfig:
-    """The recorder: archive pieces (README "The run folder") and how many weights broadcasts it keeps."""
+    """The recorder: archive pieces (docs/archives.md) and how many weights broadcasts it keeps."""
 
     split_mb: float = option(0.0, "the recorder finishes the open archive piece (footer, summary, metadata) and "
                                   "starts the next one once the piece holds this many MB (0: no split by size)",

@@ -7,7 +7,7 @@ policy only decides lanes. Other cars "have different ideas about the optimal
 speed to drive at" (the seed): each draws its preferred speed from a mixture
 of slow, middle and fast bands, so lanes differ and changing lanes pays.
 
-Reward per decision step (1 s), written in the README:
+Reward per decision step (1 s), as docs/task.md writes it:
 
     r_t = min(v_t, v_set) / v_set  -  crash_penalty * crashed_t  -  lane_change_cost * changed_t
 

@@ -59,4 +59,4 @@ def refuse_read_only_session(role: str, bus: BusConfig) -> None:
         raise JoinFailed(f"the router at {bus.connect} is the one `lanebus train` embeds for run {monitor[1]}: it "
                          "admits the roles train starts and, from here, read-only tools only; for roles such as "
                          f"`lanebus {role}` started by hand run `lanebus router` and `lanebus train --bus.connect` "
-                         "(README: \"A router of its own\")")
+                         "(docs/multi-host.md)")

@@ -4,8 +4,8 @@ A Foxglove WebSocket server (the ``foxglove-sdk`` package, ``pip install -e '.[f
 ``ws://127.0.0.1:8765`` advertises one channel per lanebus key it has heard (``lanebus/<run>/metrics/learner/0``,
 ...: the channel names of the run's archive), each with the protobuf schema of its key's type registered
 exactly as the archive registers it (a FileDescriptorSet from ``mcap_protobuf``), and forwards every message's
-bytes unchanged. So what one types into Foxglove's panels is the same live and on an archive (README,
-"Foxglove"). Payloads that do not decode as their key's type are counted, not forwarded (Foxglove could not
+bytes unchanged. So what one types into Foxglove's panels is the same live and on an archive (docs/watching.md,
+"Foxglove, live"). Payloads that do not decode as their key's type are counted, not forwarded (Foxglove could not
 decode them). A channel is advertised when its first message arrives; only messages on channels a client
 subscribed to are sent.
 

@@ -314,7 +314,7 @@ def _nothing_to_plot(sources: Sequence[str | Path], runs: list[RunCurves]) -> Pl
 
 def _lay_out(fig, n_panels: int, title: str | None) -> None:
     """The legend and the title, and the panels fit around them."""
-    if n_panels == 1:  # one panel (the README's figure): the legend inside, the title above
+    if n_panels == 1:  # one panel (a single --metric): the legend inside, the title above
         fig.axes[0].legend(fontsize=8, loc="lower right")
         if title:
             fig.axes[0].set_title(title, fontsize=10)

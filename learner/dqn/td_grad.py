@@ -1,14 +1,14 @@
 """The TD loss's gradient written out by hand for lanebus's Q-networks, without autograd.
 
 On the lane-switch network (an MLP 256-256 over 25 numbers, batches of 32) an update does little
-arithmetic, and autograd's graph, its engine and ``nn.Module`` calls took a third of its time
+arithmetic, and autograd's graph, its engine and ``nn.Module`` calls are a large share of its time
 (``bench/learner_throughput.py``). For the two shapes :func:`lanebus.common.networks.q_network` builds, the
 backward pass is short enough to write down. :class:`TDGradient` computes it, and the forward passes
 it needs, in numpy on the parameters' own memory (views, no copies), and writes it into each
 parameter's ``.grad``; the optimizer then steps as usual, in torch. At these sizes most of a torch op's
 time is its dispatch, several times numpy's, while the products take the same time in either BLAS
-(with FlatAdam's direct kernel call, an update taken alone runs at 2.55 of SB3's rate against 2.38:
-``bench/learner_throughput.py``'s "one update a call" line beside the code before, README "Speed").
+(``bench/learner_throughput.py``'s "lanebus, one update a call" line times an update taken alone, with
+FlatAdam's direct kernel call; docs/results.md, "Speed", has the current updates/s beside SB3's).
 numpy's BLAS runs on one thread, as torch does: :func:`lanebus.common.threads.set_single_thread` sets both.
 
 Shapes, with h_0 = x flattened, z_i = h_i W_i^T + b_i and h_{i+1} = relu(z_i) for the trunk:

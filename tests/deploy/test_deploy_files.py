@@ -148,7 +148,7 @@ def test_the_image_pins_torchs_cpu_build_and_runs_as_a_user():
 @pytest.mark.parametrize("path", sorted((ROOT / "deploy" / "configs").glob("*.toml")),
                          ids=lambda p: p.name)
 def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
-    """A recipe the README points at must still parse into a RunConfig (no key renamed under it) and say
+    """A recipe docs/configuration.md lists must still parse into a RunConfig (no key renamed under it) and say
     its own command line."""
     from lanebus.common.config import RunConfig
     from lanebus.common.config.options import from_dict, load_toml
@@ -164,7 +164,7 @@ def test_every_shipped_run_config_loads_and_says_how_to_run_it(path):
                                       "--env.observation", "kinematics+road", "--env.guard-gap-m", "2",
                                       "--ppo.entropy-coef", "0.1"])])
 def test_the_guarded_recipes_are_the_commands_their_figures_were_measured_with(guarded, base, monkeypatch):
-    """README's guard table was measured with `base`; the shipped recipe must resolve to the same run config."""
+    """Each guarded recipe is `base` (its unguarded recipe with the guard on) written out; it must resolve to the same run config."""
     from lanebus.common.config.options import to_dict
     from lanebus.deploy.cli.commands import build_parser, resolve_config
 

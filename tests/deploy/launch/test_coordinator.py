@@ -80,7 +80,7 @@ def test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_mute
         assert res.stderr.strip().splitlines()[-1] == (
             f"lanebus actor: error: the router at {endpoint} is the one `lanebus train` embeds for run own: it admits "
             "the roles train starts and, from here, read-only tools only; for roles such as `lanebus actor` started "
-            "by hand run `lanebus router` and `lanebus train --bus.connect` (README: \"A router of its own\")")
+            "by hand run `lanebus router` and `lanebus train --bus.connect` (docs/multi-host.md)")
         assert train.poll() is None  # the run goes on
     finally:
         train.terminate()
