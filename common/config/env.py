@@ -42,8 +42,9 @@ class EnvConfig:
     base: str = option("highway-fast-v0", "lane switching: the highway-env scenario underneath",
                        choices=("highway-fast-v0", "highway-v0"))
     sim: str = option("fast", "lane switching simulator: 'fast' (lanebus's sorted neighbour search, cheaper IDM/MOBIL "
-                      "arithmetic, kinematics without pandas: about 5x the steps/s) or 'stock' (highway-env's own "
-                      "code); both compute the same episodes, float for float", choices=("fast", "stock"))
+                      "arithmetic, kinematics without pandas: several times the steps/s, docs/results.md) or "
+                      "'stock' (highway-env's own code); both compute the same episodes, float for float",
+                      choices=("fast", "stock"))
     traffic_speeds: tuple[float, ...] = option(
         DEFAULT_TRAFFIC_SPEEDS,
         "mixed traffic: other cars' preferred speeds [m/s] as (weight, low, high) triples of a mixture of "
@@ -58,8 +59,9 @@ class EnvConfig:
                                 "'uniform'): a blind-spot guard; a lane change is not started (the ego keeps "
                                 "its lane for that step) while a car in the target lane, or in the lane beyond "
                                 "it, is nearer than M m bumper to bumper plus 1 s per m/s of closing speed; 0 "
-                                "lets every change start (the task until 2026-12-20); highway-env's own ego "
-                                "(variant 'stock') and other envs have no guard and ignore it",
+                                "lets every change start (the task the unguarded recipes in deploy/configs/ "
+                                "keep); highway-env's own ego (variant 'stock') and other envs have no guard and "
+                                "ignore it",
                                 at_least=0, at_most=50)
     mask_no_ops: bool = option(False, "lane switching: the policy chooses only among actions that do something "
                                       "(no lane change toward a side with no lane, which is 'stay' under another "

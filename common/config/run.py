@@ -53,9 +53,9 @@ class BusConfig:
 @dataclass(frozen=True)
 class EvalConfig:
     episodes: int = option(100, "evaluation episodes at the end of training (every reference plays the same seeds; "
-                                "100 because a crash costs about 25 return points on its seed: without the lane-change "
-                                "guard the default DQN crashed in up to 7 of 100 episodes, and on 30 one crash widens "
-                                "the standard error enough to hide a real lead)", at_least=1)
+                                "a crash ends its episode early and costs its seed many return points, so on few "
+                                "episodes one crash widens the standard error enough to hide a real lead; "
+                                "docs/evaluation.md)", at_least=1)
     seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
     select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
                                      "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "
