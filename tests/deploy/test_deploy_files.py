@@ -2,7 +2,7 @@
 file follows the compose spec and its actor service scales, every Kubernetes manifest passes the Kubernetes schema
 (strict), selectors select, every command is a real `lanebus` subcommand with real flags, and the image pins
 torch's CPU build. No container runtime is needed (the router files are started for real in
-tests/integration/test_security.py)."""
+tests/common/bus/test_shipped_zenoh_configs.py)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Issue 8's attack, as a test: a client that knows the schema and holds the run's replay credentials (an
 insider, who may put experience and metrics: without credentials it could not even connect, see
-tests/integration/test_auth.py) throws, during a CartPole DQN run, every well-formed malicious message of the
+tests/common/bus/test_access.py) throws, during a CartPole DQN run, every well-formed malicious message of the
 issue's table, STOP and FINISHED included, and 10,000+ random and mutated payloads at every key the learner,
 the actors and the recorder subscribe to. The router's access control refuses whatever it sends on the
 learner's keys (weights, credit, generation, status) and on control; what a compromised learner could still

@@ -67,7 +67,7 @@ def _killed_and_resumed(root: Path, endpoint: str, seed: int) -> dict:
 
 
 def test_a_killed_run_resumes_and_learns_as_far(tmp_path, endpoint):
-    # "as far" as tests/e2e/test_cartpole_learning.py's uninterrupted run, under the same rule: DQN on CartPole
+    # "as far" as tests/system/test_cartpole_learning.py's uninterrupted run, under the same rule: DQN on CartPole
     # now and then ends a run short of 400 (one CI run here ended at 341.7), so a second seed is tried then,
     # and its run must pass every check.
     summary = _killed_and_resumed(tmp_path / "seed0", endpoint, seed=0)

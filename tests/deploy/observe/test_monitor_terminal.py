@@ -65,7 +65,7 @@ def test_the_dashboard_follows_a_live_run_in_a_terminal(tmp_path, endpoint, monk
         # a budget it does not reach before the SIGINT below: on a quiet machine CartPole's actors step 2000/s
         # each, and 20k steps ended between the two captures (CI: the learner was "stopping" by the second).
         # (2M steps once ran on 120 s after the SIGINT in CI: the launcher had started with SIGINT ignored, as a
-        # background job does, and did not hear it; deploy/cli/signals.py ctrl_c_interrupts, tests/e2e/test_sigint.py)
+        # background job does, and did not hear it; deploy/cli/signals.py ctrl_c_interrupts, tests/deploy/launch/test_sigint.py)
         run = start_run(tmp_path, endpoint, "tmuxmon", ("--steps", "2000000"))
         deadline = time.monotonic() + 300
         first: dict[int, int] = {}
