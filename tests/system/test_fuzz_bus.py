@@ -151,11 +151,10 @@ def test_a_fuzzed_run_loses_nothing_and_still_learns(tmp_path, endpoint):
     (run_dir,) = tmp_path.glob(f"{RUN}-*")
     summary = json.loads((run_dir / "summary.json").read_text())
     learner = summary["learner"]
-    # It learned: nothing poisoned the learner or the actor's weights (random plays 22, a constant policy 9).
-    # Untouched runs of this config end at 500 in most runs (the CartPole DQN test asks >= 400), 329 once.
-    # While the replay user could still put credits, fuzzed runs ended at 187.4 and 213.5 in two of four
-    # runs (2026-12-20): a forged or mutated credit, taken as the learner's until its next real one, let
-    # the actor run ahead of the updates. The router now refuses them (common/bus/access.py).
+    # It learned: nothing poisoned the learner or the actor's weights (random and the constant policies score
+    # far below 250; the CartPole DQN test asks an untouched run of this config for >= 400). The router refuses
+    # credits from the replay user (common/bus/access.py): a forged or mutated credit, taken as the learner's
+    # until its next real one, would let the actor run ahead of the updates.
     dropped = {k.split("/", 2)[2]: v for k, v in learner.items() if k.startswith("bus/dropped/")}
     print(f"fuzzed run: eval {summary['eval'][0]['mean_return']:.1f}, learner dropped {dropped}, "
           f"rejected {summary['rejected']}, ignored FINISHED {summary['ignored_finished']}")

@@ -2,15 +2,11 @@
 beyond two paired standard errors, through the distributed path.
 
 By default the checkpoint keeps the best greedy-scoring weights (scored every 1000 updates on seeds 20000+,
-never the evaluation's), and the evaluation plays the default 100 fixed seeds. With the guard on (the default
-since 2026-12-20) eight default runs (seeds 1-8) crashed in none of 200 evaluation episodes each and led
-always-stay by 2.17-3.03 there; on the default 100 seeds by 2.01-2.90, each at least 5 paired standard
-errors (0.35-0.38). Without the guard the same eight crashed in 0-7% and led by 0.93-2.59 on 100 seeds, one
-of them a tie. So the test asks for the issue's verdict, "beats" (a lead beyond two paired standard errors),
-and for a lead of more than one return point, at most 2 crashes in 100 and an ego faster than always-stay's
-by 1 m/s, which a policy that learned nothing (always-stay itself: 0, always-right: -1.2, random: -1.7 with
-the guard) never meets. It takes about 6 minutes here (345 s in a fresh-clone CI run with the guard; 344-367 s
-before it): training, then the references on 100 seeds.
+never the evaluation's), and the evaluation plays the default 100 fixed seeds. The test asks for the
+verdict "beats" (a lead beyond two paired standard errors), and for a lead of more than one return point, at
+most 2 crashes in 100 and an ego faster than always-stay's by 1 m/s, which a policy that learned nothing
+(always-stay itself, the other constant policies, random) never meets; docs/results.md has the default run's
+current figures. It is one of the longest tests: training, then the references on 100 seeds.
 """
 
 import json

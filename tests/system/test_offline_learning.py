@@ -8,7 +8,7 @@ import sys
 from lanebus.common.archive.mcap_file import read_messages
 from tests.cartpole_run import start_run
 
-UPDATES = 36000  # 24000 scored 148.1 on one CI archive (2026-12-21), under the 150 below
+UPDATES = 36000  # what a fixed number of updates reaches depends on the archive; fewer fell under the 150 below
 
 
 def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
@@ -16,10 +16,8 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     _, err = online.communicate(timeout=600)
     assert online.returncode == 0, err[-3000:]
     (source,) = (tmp_path / "online").glob("src-*")
-    # 24000 updates and 10 evaluation episodes: the archive differs from run to run (asynchronous actors), and
-    # over five archives 6000 updates scored 139-466 on 20 episodes, 12000 updates 321-469; a CI run's archive
-    # then gave 120 at 12000 (216 at 18000, 281 at 24000, 408 at 36000; the learner is deterministic given
-    # the archive), and three more archives 375, 437, 478 at 12000 and 419, 436, 500 at 24000
+    # UPDATES updates and 10 evaluation episodes: the archive differs from run to run (asynchronous actors), and
+    # the learner is deterministic given the archive, so the margin is for the archives that learn slowest
     res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(source), "--offline.updates",
                           str(UPDATES), "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
                          capture_output=True, text=True, timeout=900)
