@@ -1,4 +1,4 @@
-"""The lifecycle every process of a run shares, written once (DESIGN.md, "Processes").
+"""The lifecycle every process of a run shares, written once (DESIGN.md, "Role lifecycle").
 
 A role fills in the steps; :meth:`Role.run` calls them in this order:
 
