@@ -51,6 +51,8 @@ def router(endpoint):
 # highway-env, the expert's reference episodes).
 SLOW = (
     "tests/test_wheel_install.py",
+    "tests/test_docs.py::test_each_pages_commands_run_in_order",
+    "tests/bench/test_report.py::test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason",
     "tests/actors/test_collect.py",
     "tests/common/envs/test_fast_sim.py::test_the_kinematics_observation_is_the_stock_array",
     "tests/common/envs/test_fast_sim.py::test_whole_episodes_equal_stock_highway_env",
@@ -84,6 +86,8 @@ SLOW = (
 )
 
 _TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}
+_TRAINING_SCRIPTS = ("bench/report.py", "bench/actor_efficiency.py", "bench/broadcast_latency.py",
+                     "bench/sb3_side_by_side.py", "bench/lane_switch_figures.py")  # each starts `lanebus train`
 _REFUSALS = (1, 2)  # the exit codes of a command that refused to start (argparse's 2, a role's one-line error's 1)
 
 
@@ -100,6 +104,8 @@ def pytest_collection_modifyitems(config, items):
 def _training_command(args) -> str | None:
     argv = [str(a) for a in (args if isinstance(args, (list, tuple)) else str(args).split())]
     for i, a in enumerate(argv):
+        if a.endswith(_TRAINING_SCRIPTS) and "--help" not in argv:
+            return " ".join(argv[i:i + 3])
         if a.endswith("lanebus.deploy.cli") or a.endswith("/lanebus") or a == "lanebus":
             verb = next((x for x in argv[i + 1:] if not x.startswith("-")), "")
             if verb in _TRAINING_VERBS:

@@ -213,17 +213,19 @@ def _open_run(run: _Run, bus: Bus) -> Coordinator:
 
 
 def _start_in_order(run: _Run, coordinator: Coordinator) -> list[_Slot]:
-    """The recorder, then the learner, then the actors here, each waited for on the bus; actors elsewhere may
-    join once the learner is up. Returns the supervised roles."""
+    """The recorder first, waited for on the bus (nothing may be published before it archives it); then the
+    learner and the actors here together, so their imports overlap: an actor asks for the learner's weights
+    until they come and publishes nothing before the learner's credit. Actors elsewhere may join once the
+    learner is up. Returns the supervised roles."""
     n_local = run.n_local
     joining = f"--bus.connect {run.cfg.bus.connect} --run {run.cfg.run}"
     slots = _start_recorder(run, joining)
     learner_args = ["--run-dir", str(run.folder.root)]
     learner = run.start("learner", "learner", learner_args + (["--resume"] if run.resume is not None else []))
     slots.append(_Slot("learner", "learner", "learner", learner_args, learner, ("--resume",)))
+    actors = [run.start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(n_local)]
     _wait_alive(run.watch, [("learner", 0)], run.roles, run.start_timeout)
     coordinator.open_join(ActorIds(first=n_local, limit=run.ids))
-    actors = [run.start(f"actor-{i}", "actor", ["--id", str(i)]) for i in range(n_local)]
     _wait_alive(run.watch, [("actor", i) for i in range(n_local)], run.roles, run.start_timeout)
     if run.ids > n_local:
         run.out(f"lanebus: actors join with: lanebus actor {joining} (any host; each gets a free id)")
