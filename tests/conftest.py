@@ -19,7 +19,11 @@ def _own_credentials_and_cache_dirs(tmp_path_factory):
     tests that need one of their own set it again."""
     before = {k: os.environ.get(k) for k in ("LANEBUS_CREDENTIALS_DIR", "LANEBUS_CACHE_DIR")}
     os.environ["LANEBUS_CREDENTIALS_DIR"] = str(tmp_path_factory.mktemp("credentials"))
-    os.environ["LANEBUS_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    # one cache for every xdist worker of this session (its results are written whole, then renamed into place)
+    shared = tmp_path_factory.getbasetemp()
+    shared = shared.parent if shared.name.startswith("popen-gw") else shared
+    (shared / "reference-cache").mkdir(exist_ok=True)
+    os.environ["LANEBUS_CACHE_DIR"] = str(shared / "reference-cache")
     yield
     for key, value in before.items():
         if value is None:
@@ -49,40 +53,41 @@ def router(endpoint):
 # ends fails the test, naming the command. A test that starts a training run is listed here (a file, or one test's
 # node id), and so is a test that spends most of a minute on simulation (whole-episode comparisons with stock
 # highway-env, the expert's reference episodes).
-SLOW = (
-    "tests/test_wheel_install.py",
-    "tests/test_docs.py::test_each_pages_commands_run_in_order",
-    "tests/bench/test_report.py::test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason",
-    "tests/actors/test_collect.py",
-    "tests/common/envs/test_fast_sim.py::test_the_kinematics_observation_is_the_stock_array",
-    "tests/common/envs/test_fast_sim.py::test_whole_episodes_equal_stock_highway_env",
-    "tests/common/envs/test_lane_switch.py::test_the_expert_beats_every_constant_policy_on_fixed_seeds",
-    "tests/common/bus/test_shipped_zenoh_configs.py::test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identity",
-    "tests/deploy/launch/test_actor_restart.py",
-    "tests/deploy/launch/test_coordinator.py::test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted",
-    "tests/deploy/launch/test_cores.py",
-    "tests/deploy/launch/test_distributed.py",
-    "tests/deploy/launch/test_launcher_killed.py",
-    "tests/deploy/launch/test_learner_restart.py",
-    "tests/deploy/launch/test_multi_host.py",
-    "tests/deploy/launch/test_recorder_restart.py",
-    "tests/deploy/launch/test_remote_recorder.py",
-    "tests/deploy/launch/test_resume_run.py",
-    "tests/deploy/launch/test_router.py",
-    "tests/deploy/launch/test_sigint.py",
-    "tests/deploy/launch/test_stalled_subscriber.py",
-    "tests/deploy/launch/test_stalls.py",
-    "tests/deploy/observe/test_monitor_terminal.py",
-    "tests/learner/policy_gradient/test_staleness.py",
-    "tests/system/test_actor_selection.py",
-    "tests/system/test_cartpole_learning.py",
-    "tests/system/test_fuzz_bus.py",
+SLOW = (  # longest first: tests go to the workers one at a time in this order (pyproject's addopts), so no long
+    #       one is left for the end
     "tests/system/test_lane_switch_learning.py",
+    "tests/test_docs.py::test_each_pages_commands_run_in_order",
+    "tests/system/test_cartpole_learning.py",
+    "tests/system/test_offline_learning.py::test_offline_cql_learns_cartpole_from_an_archive",
+    "tests/deploy/launch/test_resume_run.py",
+    "tests/system/test_policy_gradient_learning.py",
+    "tests/system/test_fuzz_bus.py",
+    "tests/system/test_actor_selection.py",
+    "tests/deploy/launch/test_multi_host.py",
+    "tests/bench/test_report.py::test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason",
+    "tests/system/test_search_learning.py",
     "tests/system/test_lane_switch_smoke.py::test_lane_switch_train_smoke_run",
     "tests/system/test_lane_switch_smoke.py::test_a_masked_ppo_run_archives_every_mask_and_acts_within_them",
-    "tests/system/test_offline_learning.py::test_offline_cql_learns_cartpole_from_an_archive",
-    "tests/system/test_policy_gradient_learning.py",
-    "tests/system/test_search_learning.py",
+    "tests/deploy/launch/test_stalls.py",
+    "tests/deploy/launch/test_stalled_subscriber.py",
+    "tests/deploy/launch/test_learner_restart.py",
+    "tests/common/envs/test_lane_switch.py::test_the_expert_beats_every_constant_policy_on_fixed_seeds",
+    "tests/deploy/launch/test_actor_restart.py",
+    "tests/deploy/launch/test_router.py",
+    "tests/common/envs/test_fast_sim.py::test_the_kinematics_observation_is_the_stock_array",
+    "tests/common/envs/test_fast_sim.py::test_whole_episodes_equal_stock_highway_env",
+    "tests/deploy/launch/test_cores.py",
+    "tests/deploy/observe/test_monitor_terminal.py",
+    "tests/deploy/launch/test_remote_recorder.py",
+    "tests/deploy/launch/test_recorder_restart.py",
+    "tests/actors/test_collect.py",
+    "tests/common/bus/test_shipped_zenoh_configs.py::test_a_whole_run_through_the_access_controlled_router_with_a_file_per_identity",
+    "tests/deploy/launch/test_distributed.py",
+    "tests/deploy/launch/test_launcher_killed.py",
+    "tests/test_wheel_install.py",
+    "tests/deploy/launch/test_coordinator.py::test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted",
+    "tests/deploy/launch/test_sigint.py",
+    "tests/learner/policy_gradient/test_staleness.py",
 )
 
 _TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}
@@ -91,14 +96,19 @@ _TRAINING_SCRIPTS = ("bench/report.py", "bench/actor_efficiency.py", "bench/broa
 _REFUSALS = (1, 2)  # the exit codes of a command that refused to start (argparse's 2, a role's one-line error's 1)
 
 
-def _tier_slow(nodeid: str) -> bool:
-    return any(nodeid == s or nodeid.startswith(s + "::") or nodeid.startswith(s + "[") for s in SLOW)
+def _slow_rank(nodeid: str) -> int | None:
+    """The test's place in SLOW, None if it is a quick one."""
+    return next((i for i, s in enumerate(SLOW)
+                 if nodeid == s or nodeid.startswith(s + "::") or nodeid.startswith(s + "[")), None)
 
 
 def pytest_collection_modifyitems(config, items):
+    ranks = {item.nodeid: _slow_rank(item.nodeid) for item in items}
     for item in items:
-        if _tier_slow(item.nodeid):
+        if ranks[item.nodeid] is not None:
             item.add_marker(pytest.mark.slow)
+    # the slow tests first, longest first, then the quick ones in file order (a stable sort keeps it)
+    items.sort(key=lambda item: len(SLOW) if ranks[item.nodeid] is None else ranks[item.nodeid])
 
 
 def _training_command(args) -> str | None:

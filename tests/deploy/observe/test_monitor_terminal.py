@@ -79,13 +79,18 @@ def test_the_dashboard_follows_a_live_run_in_a_terminal(tmp_path, endpoint, monk
         assert "run tmuxmon (newest on the bus)" in screen1
 
         time.sleep(6)
-        screen2 = capture("second")
+        panels = ("learner", "recorder", "rejected messages", "episode return against env steps")
+        for _ in range(20):  # a capture can land in the middle of a redraw (rich rewrites the screen in place)
+            screen2 = capture("second")
+            if all(p in screen2 for p in panels) and set(_actor_rows(screen2)) == {0, 1}:
+                break
+            time.sleep(0.5)
         second = _actor_rows(screen2)
         assert set(second) == {0, 1}, screen2
         assert all(second[a] > first[a] for a in (0, 1)), (first, second)  # env steps grew on both actors
         for role in ("launcher/0", "recorder/0", "learner/0", "actor/0", "actor/1"):
             assert re.search(rf"^{re.escape(role)}\s+alive", screen2, re.M), (role, screen2)
-        for panel in ("learner", "recorder", "rejected messages", "episode return against env steps"):
+        for panel in panels:
             assert panel in screen2, panel
 
         run.send_signal(signal.SIGINT)  # the run ends: every role's token goes, and the router with them
