@@ -1,0 +1,1 @@
+"""The test suite: it mirrors the packages (tests/common/bus tests lanebus.common.bus, ...); tests/system runs the whole system, learning included. Tiers are assigned in conftest.py; shared helpers are in helpers.py."""
