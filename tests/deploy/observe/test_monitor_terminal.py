@@ -53,8 +53,10 @@ def test_the_dashboard_follows_a_live_run_in_a_terminal(tmp_path, endpoint, monk
         return out
 
     run = None
+    # the terminal's own size, not a LINES/COLUMNS of this process (pytest-xdist's workers set 24 x 80)
+    env = {k: v for k, v in os.environ.items() if k not in ("LINES", "COLUMNS")}
     subprocess.run(tmux + ["new-session", "-d", "-s", "mon", "-x", "160", "-y", "60", monitor], check=True,
-                   env={**os.environ, "TERM": "xterm-256color"})
+                   env={**env, "TERM": "xterm-256color"})
     try:
         deadline = time.monotonic() + 30
         while "lanebus monitor" not in capture("before") and time.monotonic() < deadline:
