@@ -58,7 +58,7 @@ class CollectActor(CreditedActor):
         self.env = make_env(cfg.env, seed=seed)
         policy_cfg = cfg
         if c.policy == "trained":  # the network as the checkpoint's run built it
-            policy_cfg = from_dict(RunConfig, load_checkpoint(c.checkpoint)[1].get("config", {}))
+            policy_cfg = from_dict(RunConfig, load_checkpoint(c.checkpoint, arrays=True)[1].get("config", {}))
             policy_cfg = dataclasses.replace(policy_cfg, env=cfg.env)
         base = policy_by_name(c.policy, self.env, policy_cfg, c.checkpoint or None, seed)
         self.policy = EpsilonMix(base, env_spec(self.env)[1], c.epsilon, seed + 1)

@@ -17,6 +17,7 @@ import threading
 import time
 
 import numpy as np
+import torch
 
 from lanebus.actors.actor_role import ActorRole, fetch_weights
 from lanebus.actors.evaluation.evaluate import play_episode
@@ -119,7 +120,7 @@ class SearchActor(ActorRole):
         if answer is None:
             return False
         self.policy.load(answer)  # checks names and shapes against our network
-        self.theta, self.version = perturbation.flatten(self.policy.net), int(answer.version)
+        self.theta, self.version = torch.from_numpy(self.policy.net.flat()), int(answer.version)
         return True
 
     def _follow(self, gen) -> bool:
@@ -145,8 +146,7 @@ class SearchActor(ActorRole):
         for k, sign in mine:
             if self.stop.is_set() or self.generations.newest() > done:  # the learner moved on: stale scores
                 break
-            perturbation.load_flat(self.policy.net, perturbation.candidate(self.theta, gen.base_seed + k, sign,
-                                                                           gen.sigma))
+            self.policy.net.load_flat(perturbation.candidate(self.theta, gen.base_seed + k, sign, gen.sigma).numpy())
             ret, steps, any_crash = score(self.env, self.player, seeds)
             self.fitness_pub.put(wire.encode(wire.Fitness(
                 actor_id=self.ident, generation=done, perturbation=k, sign=sign, episode_return=ret,

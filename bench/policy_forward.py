@@ -5,8 +5,9 @@ For the lane-switch networks (the DQN Q-network, its dueling form and the policy
 repeat, median (min-max) over ``--repeats``:
 
 - **torch**: ``net(torch.as_tensor(obs).unsqueeze(0))[0]`` under ``no_grad``, then the argmax (the
-  actors' forward before ``lanebus.common.networks.OneObservation``);
-- **numpy**: ``OneObservation(net)(obs)``, then the argmax;
+  actors' forward before they ran numpy);
+- **numpy**: the network's numpy twin (``lanebus.common.numpy_networks``, what actors run) with the same
+  weights, ``twin(obs)``, then the argmax;
 
 and, for scale, one step of the default lane-switch env with a mostly-stay policy. One torch thread.
 
@@ -30,7 +31,8 @@ import torch
 
 from lanebus.common.config import EnvConfig
 from lanebus.common.envs.factory import make_env, stay_action
-from lanebus.common.networks import OneObservation, policy_network, q_network
+from lanebus.common.networks import policy_network, q_network
+from lanebus.common.numpy_networks import numpy_policy_network, numpy_q_network
 from lanebus.common.threads import set_single_thread
 
 
@@ -87,17 +89,19 @@ def main(argv=None) -> None:
         p.error("--calls, --repeats and --env-steps must be at least 1")
     set_single_thread()
     torch.manual_seed(0)
-    nets = {"DQN Q-network": q_network((5, 5), 3, (256, 256)),
-            "dueling Q-network": q_network((5, 5), 3, (256, 256), dueling=True),
-            "policy network": policy_network((5, 5), 3, (256, 256))}
+    nets = {"DQN Q-network": (q_network((5, 5), 3, (256, 256)), numpy_q_network((5, 5), 3, (256, 256))),
+            "dueling Q-network": (q_network((5, 5), 3, (256, 256), dueling=True),
+                                  numpy_q_network((5, 5), 3, (256, 256), dueling=True)),
+            "policy network": (policy_network((5, 5), 3, (256, 256)), numpy_policy_network((5, 5), 3, (256, 256)))}
+    for net, twin in nets.values():
+        twin.load_state_dict(net.state_dict())
     observations = np.random.default_rng(0).normal(size=(args.calls, 5, 5)).astype(np.float32)
     kinds = ("torch", "numpy", "torch after a step", "numpy after a step")
     times = {(name, kind): [] for name in nets for kind in kinds}
     env, rng = make_env(EnvConfig(), seed=1), np.random.default_rng(1)
     env.reset(seed=1)
     for _ in range(args.repeats):
-        for name, net in nets.items():
-            forward = OneObservation(net)
+        for name, (net, forward) in nets.items():
             fns = {"torch": lambda o: torch_argmax(net, o), "numpy": lambda o: int(forward(o).argmax())}
             for kind, fn in fns.items():
                 times[(name, kind)].append(per_call_us(fn, observations))

@@ -25,6 +25,16 @@ def _fmt_ret(r: dict) -> str:
     return f"{r['mean_return']:.2f} ± {r['stderr_return']:.2f}"
 
 
+def parse_references(res: Result, ctx: dict) -> list[Row]:
+    m = re.search(r"^(.+): (current|stale) \((\w+)\)$", res.stdout, re.M)
+    if not m:
+        raise StageError("bench/references.py printed no key")
+    played = "played again, " if "\nwrote " in res.stdout else ""
+    return [Row(f"the default task's references shipped with lanebus ({m.group(1)})",
+                f"{played}key {m.group(3)}", "current for today's code", yes(m.group(2) == "current" or bool(played)),
+                ctx["shown"]["references"])]
+
+
 def parse_default_run(res: Result, ctx: dict) -> list[Row]:
     from lanebus.actors.evaluation.evaluate import EvalResult, compare
 

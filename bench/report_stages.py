@@ -19,11 +19,13 @@ from report_parse import (
     parse_env_speed,
     parse_ingest,
     parse_pytest,
+    parse_references,
     parse_sb3,
     parse_updates,
 )
 
 BUDGETS = {  # flags added to each command at each size; full: every bench's documented defaults
+    "references": {"full": [], "quick": ["--check"], "tiny": ["--check"]},
     "default-run": {"full": [], "quick": ["--steps", "4000", "--eval.episodes", "10"],
                     "tiny": ["--steps", "400", "--eval.episodes", "2", "--eval.select-episodes", "1"]},
     "cartpole": {"full": [], "quick": ["--steps", "15000", "--eval.episodes", "10"],
@@ -42,7 +44,7 @@ BUDGETS = {  # flags added to each command at each size; full: every bench's doc
             "tiny": ["--steps", "1000", "--episodes", "2"]},
 }
 TIMEOUTS = {"full": 3600.0, "quick": 900.0, "tiny": 300.0}
-SECTIONS = {"learning": ("default-run", "cartpole", "curves", "driving"),
+SECTIONS = {"learning": ("references", "default-run", "cartpole", "curves", "driving"),
             "speed": ("env-speed", "updates", "ingest", "actor-efficiency", "broadcast", "sb3"),
             "suite": ("suite-quick", "suite-all")}
 
@@ -60,6 +62,7 @@ def _flag_list(flags: list[str], name: str, default: list[int]) -> list[int]:
 def _shown(b: dict) -> dict:
     """The command that measures each stage alone, as the page shows it."""
     return {
+        "references": shlex.join(["python", "bench/references.py", *b["references"]]),
         "default-run": shlex.join(["lanebus", "train", *b["default-run"]]),
         "cartpole": shlex.join(["lanebus", "train", "--config", "deploy/configs/cartpole_dqn.toml", *b["cartpole"]]),
         "curves": "lanebus plot RUN_DIR -o docs/figures/results_curves.png",
@@ -92,11 +95,14 @@ DEFAULT_ROWS = [("dqn (greedy), greedy return", "beats always-stay (rows below)"
 
 
 def _learning_stages(b: dict, shown: dict, work: Path, figures: Path, t: float) -> list[Stage]:
-    """The default run, CartPole, and the default run's two pictures."""
+    """The shipped references, the default run, CartPole, and the default run's two pictures."""
     py = sys.executable
     cli = [py, "-m", "lanebus.deploy.cli"]
     runs = work / "runs"
     return [
+        Stage("references", "learning", "the default task's shipped references (bench/references.py)",
+              shown["references"], [("the default task's references shipped with lanebus", "current")],
+              lambda c: [py, "bench/references.py", *b["references"]], parse_references, timeout=t),
         Stage("default-run", "learning", "the default run (lanebus train)", shown["default-run"], DEFAULT_ROWS,
               lambda c: [*cli, "train", "--run", "report-default", "--out", str(runs), *b["default-run"]],
               parse_default_run, timeout=t * 2),

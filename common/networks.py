@@ -1,4 +1,5 @@
-"""Networks shared by actors and learners: an MLP over the flattened observation.
+"""The learners' networks, in torch: an MLP over the flattened observation (the actors run the same networks'
+forward in numpy: common/numpy_networks.py).
 
     >>> net = mlp((5, 5), 3, hidden=(16,))
     >>> net(torch.zeros(2, 5, 5)).shape
@@ -9,20 +10,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 from torch import nn
 
+from lanebus.common.numpy_networks import MASKED_LOGIT
 from lanebus.common.threads import limit_torch, single_thread_requested
 
-__all__ = ["mlp", "DuelingQ", "q_network", "policy_network", "value_network", "masked_logits",
-           "OneObservation"]
+__all__ = ["MASKED_LOGIT", "mlp", "DuelingQ", "q_network", "policy_network", "value_network", "masked_logits"]
 
 if single_thread_requested():  # a role asked for one thread before torch came in
     limit_torch()
 
-# what a ruled-out action's logit becomes: exp() of it is 0 and 0 * it is 0 (with -inf the entropy would be NaN)
-MASKED_LOGIT = -1e9
 
 
 def masked_logits(logits: torch.Tensor, mask) -> torch.Tensor:
@@ -80,67 +78,3 @@ def policy_network(obs_shape: tuple[int, ...], n_actions: int, hidden: tuple[int
 def value_network(obs_shape: tuple[int, ...], hidden: tuple[int, ...]) -> nn.Sequential:
     """V(x; phi), the learner's baseline; it never crosses the bus."""
     return mlp(obs_shape, 1, hidden)
-
-
-class OneObservation:
-    """``net(obs[None])[0]`` for one observation, computed in numpy: what an actor does every env step.
-
-    torch spends most of a batch-of-one forward of these small MLPs in per-op dispatch (about 2.2x
-    numpy's time for the lane-switch nets: ``bench/policy_forward.py``).
-    It knows the networks of this module (:func:`mlp` and :class:`DuelingQ`); any other network runs
-    through torch. The weights are read from the module at every call, so loads of any kind (
-    ``load_state_dict``, ES's ``vector_to_parameters``) are always seen. The outputs equal torch's to
-    float32 rounding (``tests/common/test_networks.py``).
-
-        >>> net = mlp((2,), 3, hidden=(4,))
-        >>> np.allclose(OneObservation(net)(np.ones(2, np.float32)), net(torch.ones(1, 2))[0].detach().numpy())
-        True
-    """
-
-    def __init__(self, net: nn.Module):
-        self.net, self.dueling = net, isinstance(net, DuelingQ)
-        if self.dueling:
-            trunk = self._plan(net.trunk)
-            self.plan = None if trunk is None else (trunk, net.value, net.advantage)
-        else:
-            self.plan = self._plan(net)
-
-    @staticmethod
-    def _plan(net: nn.Module):
-        """The Linear layers of an :func:`mlp`, each with whether a ReLU follows; None for another shape."""
-        if not isinstance(net, nn.Sequential) or not len(net) or not isinstance(net[0], nn.Flatten):
-            return None
-        layers = list(net)[1:]
-        plan = []
-        for i, layer in enumerate(layers):
-            if isinstance(layer, nn.Linear) and layer.bias is not None:
-                plan.append([layer, False])
-            elif isinstance(layer, nn.ReLU) and plan and isinstance(layers[i - 1], nn.Linear):
-                plan[-1][1] = True
-            else:
-                return None
-        return plan or None
-
-    @staticmethod
-    def _linear(layer: nn.Linear, h: np.ndarray) -> np.ndarray:
-        return h @ layer.weight.detach().numpy().T + layer.bias.detach().numpy()
-
-    @classmethod
-    def _run(cls, plan, h: np.ndarray) -> np.ndarray:
-        for linear, relu in plan:
-            h = cls._linear(linear, h)
-            if relu:
-                np.maximum(h, 0.0, out=h)
-        return h
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if self.plan is None:
-            with torch.no_grad():
-                return self.net(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
-        h = np.asarray(obs, np.float32).reshape(-1)
-        if self.dueling:
-            trunk, value, advantage = self.plan
-            h = np.maximum(self._run(trunk, h), 0.0)
-            adv = self._linear(advantage, h)
-            return self._linear(value, h) + adv - adv.mean(dtype=np.float32)
-        return self._run(self.plan, h)

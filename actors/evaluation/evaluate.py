@@ -5,8 +5,8 @@ The references of lane switching are uniform random, each constant policy
 (actors/evaluation/expert.py); any other env gets random and one constant policy per
 action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
 Episodes run in a pool of processes (one torch thread each), and the
-references' results are cached per env config, seeds and code (they do not
-depend on training), so a run pays only for its own policy.
+references' results are kept per env config, seeds and code (they do not
+depend on training; actors/evaluation/reference_store.py), so a run pays only for its own policy.
 
     results = evaluate_run(cfg, "runs/local-.../checkpoint.safetensors")
     print(format_eval(results))
@@ -14,7 +14,6 @@ depend on training), so a run pays only for its own policy.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import multiprocessing
@@ -25,17 +24,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from lanebus.actors.evaluation import reference_store
 from lanebus.actors.rollout.policies import ConstantPolicy, EnvMasked, RandomPolicy, behaviour_policy
 from lanebus.common.bus.weights import load_checkpoint
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import from_dict, to_dict
 from lanebus.common.envs.factory import crashed, env_spec, make_env
+from lanebus.common.threads import set_single_thread
 
 __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
            "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]
-
-
-EVAL_PROTOCOL = 2  # bump when how an episode is played or scored changes: it invalidates cached references
 
 
 @dataclass(frozen=True)
@@ -103,13 +101,13 @@ def greedy_policy(cfg: RunConfig, state: dict, env):
 
 
 def greedy_policy_from_checkpoint(cfg: RunConfig, path: str | Path, env):
-    return greedy_policy(cfg, load_checkpoint(path)[0], env)
+    return greedy_policy(cfg, load_checkpoint(path, arrays=True)[0], env)
 
 
 def check_checkpoint_fits(cfg: RunConfig, path: str | Path, env) -> None:
     """ValueError, before any episode is played, if the network in ``path`` is not the one ``cfg`` builds for
     ``env`` (another env's observations or actions, other hidden sizes or another algo's network)."""
-    state, header = load_checkpoint(path)
+    state, header = load_checkpoint(path, arrays=True)
     obs_shape, n_actions = env_spec(env)
     expected = behaviour_policy(cfg, obs_shape, n_actions, greedy=True).net.state_dict()
     got = {k: tuple(v.shape) for k, v in state.items()}
@@ -164,10 +162,8 @@ def policy_by_name(name: str, env, cfg: RunConfig, checkpoint: str | Path | None
 
 
 def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
-    """A worker's share: one policy on some seeds (rebuilt here from plain data)."""
-    import torch
-
-    torch.set_num_threads(1)
+    """A worker's share: one policy on some seeds (rebuilt here from plain data; numpy only, one thread)."""
+    set_single_thread()
     cfg_json, spec, seeds = job
     cfg = from_dict(RunConfig, json.loads(cfg_json))
     env = make_env(cfg.env)
@@ -175,29 +171,6 @@ def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
     out = [asdict(play_episode(env, fixed or _policy(spec, env, cfg, s), s)) for s in seeds]
     env.close()
     return out
-
-
-def _reference_cache_path(cfg: RunConfig, seeds: list[int], names: list[str]) -> Path:
-    from lanebus.actors.evaluation import expert
-    from lanebus.actors.rollout import policies
-    from lanebus.common.envs import factory, lane_safety, lane_switch
-
-    # the code the references' driving depends on, and this module's protocol (how an episode is scored)
-    code = b"".join(Path(m.__file__).read_bytes() for m in (expert, policies, lane_switch, factory, lane_safety))
-    code += f"protocol {EVAL_PROTOCOL}".encode()
-    # what the policy observes does not change how the references drive: one cache for every observation
-    env = {k: v for k, v in to_dict(cfg.env).items() if k not in ("observation", "vehicles")}
-    key = json.dumps({"env": env, "seeds": seeds, "names": names}, sort_keys=True).encode()
-    return reference_cache_dir() / f"{hashlib.sha256(key + code).hexdigest()[:16]}.json"
-
-
-def reference_cache_dir() -> Path:
-    """Where the references' results are kept between runs: ``$LANEBUS_CACHE_DIR/references``, else
-    ``$XDG_CACHE_HOME/lanebus/references`` (``~/.cache/lanebus/references``). A result is keyed by the env's
-    config, the seeds, the policies and the code they drive with, so every run folder of a user shares it."""
-    if os.environ.get("LANEBUS_CACHE_DIR"):
-        return Path(os.environ["LANEBUS_CACHE_DIR"]) / "references"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lanebus" / "references"
 
 
 def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
@@ -235,8 +208,8 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     refs = reference_specs(env)
     env.close()
     seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
-    cache_path = _reference_cache_path(cfg, seeds, [n for n, _ in refs])
-    cached = json.loads(cache_path.read_text()) if cache and cache_path.is_file() else None
+    key = reference_store.reference_key(cfg, seeds, [n for n, _ in refs])
+    cached = reference_store.load(key) if cache else None
     policies = ([(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)))] if checkpoint else []) \
         + ([] if cached else refs)
     processes = processes or _worker_count(len(seeds) * len(policies))
@@ -256,10 +229,7 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     if cached:
         results += [EvalResult(**r) for r in cached]
     elif cache:
-        cache_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps([r.as_dict() for r in results if r.policy in dict(refs)], indent=1))
-        tmp.replace(cache_path)
+        reference_store.save(key, [r.as_dict() for r in results if r.policy in dict(refs)])
     return results
 
 

@@ -1,9 +1,10 @@
 """Behaviour policies: ``select_action(obs) -> (action, log_prob)`` and ``load(weights)``.
 
 The learned ones also take ``mask`` (bools, one per action; env.mask_no_ops): they then choose only
-among the allowed actions, and the log-probability is that of the masked distribution.
+among the allowed actions, and the log-probability is that of the masked distribution. Their networks
+are common/numpy_networks.py's: acting never imports torch.
 
-    >>> pol = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.0), seed=0)
+    >>> pol = EpsilonGreedyPolicy(numpy_q_network((4,), 2, (8,)), 2, Constant(0.0), seed=0)
     >>> a, logp = pol.select_action(np.zeros(4, np.float32)); logp
     0.0
 """
@@ -13,13 +14,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
 from lanebus.actors.rollout.exploration import Constant
 from lanebus.common.bus.weights import load_into
 from lanebus.common.config.algorithms import algorithm, hidden_sizes
 from lanebus.common.envs.factory import action_mask
-from lanebus.common.networks import MASKED_LOGIT, OneObservation, masked_logits, policy_network, q_network
+from lanebus.common.numpy_networks import (
+    NumpyNetwork,
+    log_softmax,
+    masked,
+    numpy_policy_network,
+    numpy_q_network,
+)
 
 __all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPolicy", "EnvMasked",
            "behaviour_policy"]
@@ -28,9 +34,8 @@ __all__ = ["EpsilonGreedyPolicy", "SoftmaxPolicy", "ConstantPolicy", "RandomPoli
 class EpsilonGreedyPolicy:
     """argmax_a Q(x, a; theta) with probability 1-eps, else a uniform action."""
 
-    def __init__(self, net: torch.nn.Module, n_actions: int, epsilon, seed: int = 0):
+    def __init__(self, net: NumpyNetwork, n_actions: int, epsilon, seed: int = 0):
         self.net, self.n_actions, self.epsilon = net, n_actions, epsilon
-        self.forward = OneObservation(net)
         self.rng = np.random.default_rng(seed)
         self.steps = 0
         self.version = -1
@@ -40,10 +45,7 @@ class EpsilonGreedyPolicy:
         self.version = int(weights.version)
 
     def greedy(self, obs: np.ndarray, mask: np.ndarray | None = None) -> int:
-        q = self.forward(obs)
-        if mask is not None:
-            q = np.where(np.asarray(mask, bool), q, np.float32(MASKED_LOGIT))
-        return int(q.argmax())
+        return int(masked(self.net(obs), mask).argmax())
 
     def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
         eps = float(self.epsilon(self.steps))
@@ -58,25 +60,24 @@ class EpsilonGreedyPolicy:
 class SoftmaxPolicy:
     """Samples a ~ pi(.|x; theta) = softmax(logits); ``greedy`` takes the argmax (evaluation, ES)."""
 
-    def __init__(self, net: torch.nn.Module, seed: int = 0, greedy: bool = False):
+    def __init__(self, net: NumpyNetwork, seed: int = 0, greedy: bool = False):
         self.net, self.greedy_mode = net, greedy
-        self.forward = OneObservation(net)
-        self.generator = torch.Generator().manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
         self.version = -1
 
     def load(self, weights) -> None:
         load_into(self.net, weights)
         self.version = int(weights.version)
 
-    @torch.no_grad()
     def select_action(self, obs: np.ndarray, mask: np.ndarray | None = None) -> tuple[int, float]:
-        logits = masked_logits(torch.from_numpy(self.forward(obs)), mask)
-        logp = torch.log_softmax(logits, dim=0)
+        logits = masked(self.net(obs), mask)
+        logp = log_softmax(logits)
         if self.greedy_mode:
-            action = int(logits.argmax().item())
+            action = int(logits.argmax())
         else:
-            action = int(torch.multinomial(logp.exp(), 1, generator=self.generator).item())
-        return action, float(logp[action].item())
+            p = np.exp(logp)
+            action = int(self.rng.choice(len(p), p=p / p.sum()))
+        return action, float(logp[action])
 
 
 class ConstantPolicy:
@@ -122,7 +123,8 @@ def behaviour_policy(cfg, obs_shape, n_actions: int, epsilon=Constant(0.0), seed
     """
     hidden, acting = hidden_sizes(cfg), algorithm(cfg.algo).acting
     if acting == "epsilon-greedy":
-        return EpsilonGreedyPolicy(q_network(obs_shape, n_actions, hidden, cfg.dqn.dueling), n_actions,
+        return EpsilonGreedyPolicy(numpy_q_network(obs_shape, n_actions, hidden, cfg.dqn.dueling), n_actions,
                                    Constant(0.0) if greedy else epsilon, seed)
     # 'argmax': gradient-free search evaluates deterministic policies, as Salimans et al. do
-    return SoftmaxPolicy(policy_network(obs_shape, n_actions, hidden), seed, greedy=greedy or acting == "argmax")
+    return SoftmaxPolicy(numpy_policy_network(obs_shape, n_actions, hidden), seed,
+                         greedy=greedy or acting == "argmax")

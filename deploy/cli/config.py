@@ -54,7 +54,7 @@ def _base_config(args: argparse.Namespace) -> dict:
     if not args.config and getattr(args, "checkpoint", None):
         from lanebus.common.bus.weights import load_checkpoint
 
-        return load_checkpoint(args.checkpoint)[1].get("config", {})
+        return load_checkpoint(args.checkpoint, arrays=True)[1].get("config", {})
     if args.config:
         path = Path(args.config)
         return json.loads(path.read_text()) if path.suffix == ".json" else load_toml(path)

@@ -12,6 +12,7 @@ from lanebus.common.bus.wire import WireError, from_numpy, rollout_arrays
 from lanebus.common.config import ConfigError, EnvConfig, OnPolicyConfig, PPOConfig, ReinforceConfig, RunConfig
 from lanebus.common.envs.factory import action_mask, make_env
 from lanebus.common.networks import policy_network
+from lanebus.common.numpy_networks import numpy_policy_network
 from lanebus.learner.policy_gradient.onpolicy import Freshness
 from lanebus.learner.policy_gradient.ppo import PPOTrainer
 from lanebus.learner.policy_gradient.reinforce import ReinforceTrainer
@@ -48,9 +49,11 @@ def test_the_mask_rules_out_lane_changes_off_the_road_and_nothing_else(actions):
 
 def test_a_masked_softmax_policy_never_picks_a_ruled_out_action_and_reports_the_masked_log_prob():
     torch.manual_seed(0)
-    policy = SoftmaxPolicy(policy_network((4,), 3, (8,)), seed=0)
+    net = policy_network((4,), 3, (8,))
+    policy = SoftmaxPolicy(numpy_policy_network((4,), 3, (8,)), seed=0)
+    policy.net.load_state_dict(net.state_dict())
     mask = np.array([False, True, True])
-    logits = policy.net(torch.ones(1, 4))[0].detach()
+    logits = net(torch.ones(1, 4))[0].detach()
     allowed = torch.log_softmax(logits[1:], dim=0)
     for _ in range(200):
         action, logp = policy.select_action(np.ones(4, np.float32), mask)
@@ -63,7 +66,8 @@ def test_a_masked_softmax_policy_never_picks_a_ruled_out_action_and_reports_the_
 def _masked_pieces(n_pieces: int = 6, unroll: int = 8):
     env = make_env(EnvConfig(cars=8), seed=1)
     torch.manual_seed(1)
-    policy = SoftmaxPolicy(policy_network(env.observation_space.shape, 3, (16,)), seed=1)
+    policy = SoftmaxPolicy(numpy_policy_network(env.observation_space.shape, 3, (16,)), seed=1)
+    policy.net.load_state_dict(policy_network(env.observation_space.shape, 3, (16,)).state_dict())
     sent = []
     actor = Actor(env, policy, sent.append, None, unroll=unroll, masked=True)
     while len(sent) < n_pieces:
@@ -119,7 +123,8 @@ def test_ppo_and_reinforce_score_actions_under_the_masks_they_were_chosen_with()
                      OnPolicyConfig())
     # the actors' network is the learner's: its first ratios pi/mu are exactly 1 only if it masks as they did
     # (unmasked, a step with 'left' ruled out would give a ratio of about 2/3)
-    actor_policy = SoftmaxPolicy(ppo.policy, seed=0)
+    actor_policy = SoftmaxPolicy(numpy_policy_network(obs_shape, 3, (16,)), seed=0)
+    actor_policy.net.load_state_dict(ppo.policy.state_dict())
     sent = []
     actor = Actor(env, actor_policy, sent.append, None, unroll=8, masked=True)
     while sum(len(rollout_arrays(m)["actions"]) for m in sent) < 64:
@@ -132,7 +137,9 @@ def test_ppo_and_reinforce_score_actions_under_the_masks_they_were_chosen_with()
     assert np.isfinite([stats["losses/policy_loss"], stats["losses/entropy"], stats["losses/value_loss"]]).all()
     reinforce = ReinforceTrainer(obs_shape, 3, ReinforceConfig(hidden=(16,), episodes_per_update=1), OnPolicyConfig())
     sent = []
-    actor = Actor(env, SoftmaxPolicy(reinforce.policy, seed=0), sent.append, None, unroll=0, masked=True)
+    actor_policy = SoftmaxPolicy(numpy_policy_network(obs_shape, 3, (16,)), seed=0)
+    actor_policy.net.load_state_dict(reinforce.policy.state_dict())
+    actor = Actor(env, actor_policy, sent.append, None, unroll=0, masked=True)
     while not sent:
         actor.step()
     reinforce.observe(sent[0], rollout_arrays(sent[0]))

@@ -9,6 +9,7 @@ from lanebus.common.bus.wire import rollout_arrays
 from lanebus.common.config import DQNConfig, EnvConfig
 from lanebus.common.envs.factory import make_env
 from lanebus.common.networks import q_network
+from lanebus.common.numpy_networks import numpy_q_network
 
 
 def test_pieces_cover_each_episode_exactly_once():
@@ -43,7 +44,7 @@ def test_whole_episode_pieces_with_unroll_zero():
 
 
 def test_epsilon_greedy_log_probs_are_the_behaviour_probabilities():
-    pol = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.5), seed=0)
+    pol = EpsilonGreedyPolicy(numpy_q_network((4,), 2, (8,)), 2, Constant(0.5), seed=0)
     greedy = pol.greedy(np.zeros(4, np.float32))
     for _ in range(20):
         a, logp = pol.select_action(np.zeros(4, np.float32))
@@ -75,7 +76,7 @@ def test_new_weights_are_reported_once_at_a_piece_start_and_step_time_is_account
             return held["msg"]
 
     loaded = []
-    actor = Actor(env, EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(0.0)), lambda m: None, Source(),
+    actor = Actor(env, EpsilonGreedyPolicy(numpy_q_network((4,), 2, (8,)), 2, Constant(0.0)), lambda m: None, Source(),
                   unroll=4, on_weights=loaded.append)
     for _ in range(6):
         actor.step()
@@ -109,7 +110,7 @@ def test_a_selection_request_is_played_greedily_with_its_weights_on_its_seeds():
             return _weights(newer, 9)
 
     requests = [_weights(scored, 7, score_actor=0, score_episodes=2, score_seed=500)]
-    policy = EpsilonGreedyPolicy(q_network((4,), 2, (8,)), 2, Constant(1.0), seed=0)  # eps 1: all random
+    policy = EpsilonGreedyPolicy(numpy_q_network((4,), 2, (8,)), 2, Constant(1.0), seed=0)  # eps 1: all random
     sent = []
     actor = Actor(env, policy, sent.append, Source(), unroll=0, scoring=lambda: requests.pop() if requests else None)
     while len(sent) < 5:
