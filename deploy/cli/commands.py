@@ -153,15 +153,27 @@ def console_main() -> None:
         code = main()
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BrokenPipeError:  # `lanebus inspect RUN | head`: the reader has what it wanted
+        code = _reader_left()
     except BaseException:
         import traceback
 
         traceback.print_exc()
         code = 1
     logging.shutdown()
-    sys.stdout.flush()
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        code = _reader_left()
     sys.stderr.flush()
     os._exit(code)
+
+
+def _reader_left() -> int:
+    """stdout's reader closed the pipe: nothing more is written there, and the exit code is a shell's for SIGPIPE."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 128 + 13
 
 
 if __name__ == "__main__":
