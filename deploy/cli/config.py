@@ -22,8 +22,8 @@ def host_config(args: argparse.Namespace) -> HostConfig:
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """Defaults < the --config file (for eval: else the checkpoint's own config; for a role that joined a run:
-    the coordinator's) < flags."""
+    """Defaults < the --config file (for eval: else the checkpoint's own config; for collect with a checkpoint:
+    else its env; for a role that joined a run: the coordinator's) < flags."""
     data = _base_config(args)
     overrides = overrides_from_args(args)
     if getattr(args, "role", None) == "collect":
@@ -51,6 +51,11 @@ def _base_config(args: argparse.Namespace) -> dict:
         data["algo"] = "dqn"
         data["run"] = f"{data.get('run', 'local')}-offline"
         return data
+    if not args.config and getattr(args, "role", None) == "collect" and args.policy.endswith(".safetensors") \
+            and Path(args.policy).is_file():  # the env the checkpoint's network was trained on
+        from lanebus.common.bus.weights import load_checkpoint
+
+        return {"env": load_checkpoint(args.policy, arrays=True)[1].get("config", {}).get("env", {})}
     if not args.config and getattr(args, "checkpoint", None):
         from lanebus.common.bus.weights import load_checkpoint
 

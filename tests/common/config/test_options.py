@@ -82,3 +82,20 @@ def test_an_endpoint_that_is_not_protocol_slash_address_is_named():
             resolve_config(build_parser().parse_args(["train", "--bus.listen", bad]))
     ok = resolve_config(build_parser().parse_args(["train", "--bus.connect", "tls/host.example:7447?iface=eth0"]))
     assert ok.bus.connect == "tls/host.example:7447?iface=eth0"
+
+
+def test_collect_with_a_checkpoint_drives_on_the_env_it_was_trained_on_unless_told_otherwise(tmp_path):
+    from lanebus.common.bus.weights import save_checkpoint
+    from lanebus.common.config import EnvConfig
+    from lanebus.common.config.options import to_dict
+    from lanebus.common.networks import q_network
+
+    path = tmp_path / "checkpoint.safetensors"
+    trained = RunConfig(env=EnvConfig(id="CartPole-v1"), steps=40000)
+    save_checkpoint(path, q_network((4,), 2, (8,)).state_dict(), {"algo": "dqn", "config": to_dict(trained)})
+    cfg = resolve_config(build_parser().parse_args(["collect", str(path), "--steps", "500"]))
+    assert (cfg.env.id, cfg.steps, cfg.collect.policy, cfg.collect.checkpoint) == ("CartPole-v1", 500, "trained",
+                                                                                   str(path))
+    cfg = resolve_config(build_parser().parse_args(["collect", str(path), "--env.id", "Acrobot-v1"]))
+    assert cfg.env.id == "Acrobot-v1"  # a flag still wins
+    assert resolve_config(build_parser().parse_args(["collect", "expert"])).env.id == RunConfig().env.id
