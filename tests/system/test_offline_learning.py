@@ -9,7 +9,11 @@ import sys
 from lanebus.common.archive.mcap_file import read_messages
 from tests.cartpole_run import start_run
 
-UPDATES = 36000  # what a fixed number of updates reaches depends on the archive; fewer reach less
+UPDATES = 36000
+# docs/archives.md's offline recipe: the final weights are the checkpoint (no env is played to select them), so
+# the learning rate anneals to 0 over the updates and batches are larger; with the archive's own recipe (batch
+# 32, a constant rate) the weakest archives' policies ended below the bar below
+RECIPE = ("--offline.updates", str(UPDATES), "--dqn.batch-size", "128", "--dqn.lr-end-fraction", "0")
 
 
 def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
@@ -19,8 +23,8 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     (source,) = (tmp_path / "online").glob("src-*")
     # UPDATES updates and 10 evaluation episodes: the archive differs from run to run (asynchronous actors), and
     # the learner is deterministic given the archive, so the margin is for the archives that learn slowest
-    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(source), "--offline.updates",
-                          str(UPDATES), "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
+    res = subprocess.run([sys.executable, "-m", "lanebus.deploy.cli", "learn", "--from", str(source), *RECIPE,
+                          "--eval.episodes", "10", "--out", str(tmp_path / "offline"), "--quiet"],
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-4000:]
     (run_dir,) = (tmp_path / "offline").glob("src-offline-*")
@@ -31,12 +35,10 @@ def test_offline_cql_learns_cartpole_from_an_archive(tmp_path, endpoint):
     assert random_["policy"] == "random"
     print("offline cql:", trained["mean_return"], "behaviour data:", learner["offline/data_mean_return"],
           "online:", json.loads((source / "summary.json").read_text())["eval"][0]["mean_return"])
-    # what offline RL must show: a policy better than the data it learned from (the behaviour policies' mean
-    # episode return, exploration included), and far above random (22) and the constants (9.5). How far above
-    # the data depends on the archive, which differs from run to run: the slowest online runs' archives give
-    # the weakest offline policies, so the bar is what those still clear
+    # far above random (22) and the constants (9.5), and better than the data it learned from (the behaviour
+    # policies' mean episode return, exploration included): what offline RL is for
     data = learner["offline/data_mean_return"]
-    assert trained["mean_return"] >= max(100.0, 1.5 * data), (data, summary["eval"])
+    assert trained["mean_return"] >= max(150.0, 1.5 * data), (data, summary["eval"])
     logged = [m for m in read_messages(run_dir / "archive.mcap") if m.type_name == "Metrics"]
     assert len(logged) == UPDATES // 500 and (run_dir / "checkpoint.safetensors").is_file()
 
