@@ -32,7 +32,7 @@ from pathlib import Path
 
 from lanebus.common.bus.access import IDENTITIES
 
-__all__ = ["RunCredentials", "Credential", "credentials_dir", "remove_stale", "ROLE_CREDENTIALS_ENV", "RUN_IDENTITIES"]
+__all__ = ["RunCredentials", "Credential", "EndpointInUse", "credentials_dir", "remove_stale", "ROLE_CREDENTIALS_ENV", "RUN_IDENTITIES"]
 
 ROLE_CREDENTIALS_ENV = "LANEBUS_ROLE_CREDENTIALS"  # a role's own identity file, set by the launcher for each role
 # a local run's identities: its coordinator is the router itself and needs no user
@@ -76,6 +76,14 @@ def _start_time(pid: int) -> str | None:
     return stat.rsplit(")", 1)[1].split()[19]  # the command name, in parentheses, may hold spaces
 
 
+def _state(pid: int) -> str | None:
+    """The process's state letter (/proc/PID/stat field 3: R, S, Z, ...), None where there is no /proc."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
 def _owner() -> dict:
     return {"host": socket.gethostname(), "pid": os.getpid(), "start": _start_time(os.getpid())}
 
@@ -94,6 +102,8 @@ def _owner_alive(owner) -> bool:
         return False
     except PermissionError:
         pass  # someone else's process now has the pid: its start time below tells
+    if _state(pid) == "Z":  # killed, not yet reaped by its parent: it holds nothing any more
+        return False
     start = _start_time(pid)
     return start is None or owner.get("start") in (None, start)
 
@@ -115,6 +125,22 @@ def _read(path: Path, endpoint: str, identity: str | None = None) -> tuple[Crede
         return Credential(str(data["user"]), str(data["password"])), str(data.get("run", ""))
     except (OSError, ValueError, KeyError, AttributeError):
         return None
+
+
+class EndpointInUse(RuntimeError):
+    """Another live launcher's run holds the endpoint's credential files."""
+
+
+def _live_holder(endpoint: str) -> dict | None:
+    """The contents of an identity file of ``endpoint`` whose launcher still runs (its run, its owner), else None."""
+    for path in sorted(credentials_dir().glob(f"{_stem(endpoint)}.*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, dict) and data.get("endpoint") == endpoint and _owner_alive(data.get("owner")):
+            return data
+    return None
 
 
 def remove_stale(folder: Path) -> list[Path]:
@@ -173,18 +199,33 @@ class RunCredentials:
 
     @classmethod
     def create(cls, endpoint: str, run: str) -> "RunCredentials":
+        """New users for a run on ``endpoint``, written to their files; EndpointInUse, touching nothing, if a
+        launcher that still runs holds that endpoint's files (another run there: its roles would be refused)."""
         creds = cls(endpoint, run, {i: Credential(f"lanebus-{run}-{i}", secrets.token_urlsafe(24))
                                     for i in RUN_IDENTITIES})
         folder = credentials_dir()
         folder.mkdir(parents=True, exist_ok=True)
         os.chmod(folder, 0o700)
         remove_stale(folder)
+        holder = _live_holder(endpoint)
+        if holder is None and creds.users_file.exists():  # a users file with no live identity file: a leftover
+            creds.users_file.unlink(missing_ok=True)
+        try:  # the users file is the claim: created exclusively, so of two launchers starting at once one wins
+            fd = os.open(creds.users_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600) if holder is None else None
+        except FileExistsError:
+            fd, holder = None, _live_holder(endpoint) or {"run": "?", "owner": {}}
+        if fd is None:
+            owner = holder.get("owner") or {}
+            raise EndpointInUse(f"{endpoint} is in use by run {holder.get('run', '?')!r} (its launcher, pid "
+                                f"{owner.get('pid', '?')} on {owner.get('host', '?')}, still runs): give this run "
+                                f"another --bus.listen, or end that one first")
+        with os.fdopen(fd, "w") as f:
+            f.write("".join(f"{c.user}:{c.password}\n" for c in creds.users.values()))
         owner = _owner()
         for identity, who in creds.users.items():
             _write_private(creds.file(identity), json.dumps({"endpoint": endpoint, "run": run, "identity": identity,
                                                              "user": who.user, "password": who.password,
                                                              "owner": owner}))
-        _write_private(creds.users_file, "".join(f"{c.user}:{c.password}\n" for c in creds.users.values()))
         return creds
 
     @staticmethod

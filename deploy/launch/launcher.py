@@ -28,7 +28,7 @@ from pathlib import Path
 from lanebus.actors.evaluation.evaluate import evaluate_run, format_eval
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
-from lanebus.common.bus.credentials import RunCredentials
+from lanebus.common.bus.credentials import EndpointInUse, RunCredentials
 from lanebus.common.bus.session import Bus, within
 from lanebus.common.bus.validation import accepted_actor_ids
 from lanebus.common.config import (
@@ -161,8 +161,11 @@ def _preflight(cfg: RunConfig, quiet: bool, start_timeout: float, resume: str | 
     # the router admits only clients with this run's credentials (common/bus/credentials.py)
     # an external router's own config decides who may join: no per-run credentials then
     external = external_router(cfg.bus)
-    creds = (RunCredentials.create(cfg.bus.listen, cfg.run)
-             if cfg.bus.auth and not cfg.bus.config_file and not external else None)
+    try:
+        creds = (RunCredentials.create(cfg.bus.listen, cfg.run)
+                 if cfg.bus.auth and not cfg.bus.config_file and not external else None)
+    except EndpointInUse as exc:  # before anything binds: the run already there goes on untouched
+        raise RunFailed(str(exc)) from None
     return _Run(cfg, host, quiet, start_timeout, resume, n_local, cores, creds, external)
 
 

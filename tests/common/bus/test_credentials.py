@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from lanebus.common.bus.credentials import RUN_IDENTITIES, RunCredentials, remove_stale
+from lanebus.common.bus.credentials import RUN_IDENTITIES, EndpointInUse, RunCredentials, remove_stale
 from tests.helpers import credentials_of_a_dead_launcher
 
 EP = "tcp/127.0.0.1:7999"
@@ -69,3 +69,45 @@ def test_the_next_run_sweeps_dead_runs_and_keeps_live_ones(creds_dir):
         [f"tcp_127.0.0.1_7998.{i}.json" for i in RUN_IDENTITIES] + ["tcp_127.0.0.1_7998.users"])
     assert (creds_dir / "half-written.json").exists()
     assert RunCredentials.find(EP) == live.monitor
+
+
+def test_a_second_run_on_a_live_runs_endpoint_is_refused_and_touches_nothing(creds_dir):
+    first = RunCredentials.create(EP, "first")
+    before = {p.name: p.read_bytes() for p in creds_dir.iterdir()}
+    with pytest.raises(EndpointInUse, match=rf"{EP} is in use by run 'first' \(its launcher, pid {os.getpid()} on "):
+        RunCredentials.create(EP, "second")
+    assert {p.name: p.read_bytes() for p in creds_dir.iterdir()} == before  # the first run's roles still get in
+    assert RunCredentials.load(EP, "actor") == first.user("actor")
+    first.remove()
+    assert RunCredentials.create(EP, "second").run == "second"  # once it ended, the endpoint is free
+
+
+def test_a_dead_runs_files_or_a_lone_users_file_do_not_hold_the_endpoint(creds_dir):
+    credentials_of_a_dead_launcher(EP, "gone")
+    assert RunCredentials.create(EP, "next").users_file.read_text().count("lanebus-next-") == len(RUN_IDENTITIES)
+    for p in creds_dir.glob("*.json"):  # a launcher killed between its users file and its identity files
+        p.unlink()
+    assert RunCredentials.create(EP, "after").run == "after"
+
+
+def test_a_killed_launcher_not_yet_reaped_holds_nothing(creds_dir):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = f"from lanebus.common.bus.credentials import RunCredentials; RunCredentials.create({EP!r}, 'killed'); print('up', flush=True); import time; time.sleep(60)"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        assert RunCredentials.find_monitor(EP) is not None
+        proc.send_signal(signal.SIGKILL)
+        deadline = time.monotonic() + 10
+        while "Z" not in open(f"/proc/{proc.pid}/stat").read().rsplit(")", 1)[1].split()[0]:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert RunCredentials.find_monitor(EP) is None  # a zombie: its files are a dead launcher's
+        assert RunCredentials.create(EP, "next").run == "next"
+    finally:
+        proc.kill()
+        proc.wait()
