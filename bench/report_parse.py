@@ -54,7 +54,7 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
                 f"{_fmt_ret(greedy)}; crashed in {round(greedy['crash_rate'] * n)} of {n}; "
                 f"{greedy['mean_speed']:.2f} m/s; {greedy['lane_changes']:.1f} lane changes",
                 "beats always-stay (rows below)", "—", cmd)]
-    for name in ("always-stay", "expert", "random"):
+    for name in ("always-stay", "expert", "farthest-gap", "guard-decides", "random"):
         if name in by:
             r = by[name]
             rows.append(Row(f"{name}, same seeds", f"{_fmt_ret(r)}; crashed in {round(r['crash_rate'] * n)} of {n}; "
@@ -69,6 +69,14 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
         rows.append(Row(f"{greedy_name} − expert, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
                         "≥ −1 (within a return point of the expert)",
                         yes(diff >= -1.0), cmd))
+    rules = [by[name] for name in ("expert", "farthest-gap", "guard-decides") if name in by]
+    if rules:
+        best = max(rules, key=lambda r: r["mean_return"])
+        diff, se, verdict = compare(a, EvalResult(**best))
+        rows.append(Row(f"{greedy_name} − the best rule ({best['policy']}), paired seed by seed",
+                        f"{diff:+.2f} ± {se:.2f} ({verdict})",
+                        "beats by > 2 paired s.e. (the bar a learned policy must clear)",
+                        yes(verdict == "beats"), cmd))
     crashes = round(greedy["crash_rate"] * n)
     rows.append(Row(f"{greedy_name} crash rate", f"{greedy['crash_rate']:.2%} ({crashes} of {n})",
                     "≤ 2% (the learning test)", yes(greedy["crash_rate"] <= 0.02), cmd))

@@ -85,10 +85,12 @@ def _need_run(ctx: dict) -> Path:
 
 
 DEFAULT_ROWS = [("dqn (greedy), greedy return", "beats always-stay (rows below)"),
-                ("always-stay, expert, random on the same seeds", "— (reference)"),
+                ("always-stay, expert, farthest-gap, guard-decides, random on the same seeds", "— (reference)"),
                 ("dqn (greedy) − always-stay, paired seed by seed",
                  "beats by > 1 return point and > 2 paired s.e. (the learning test)"),
                 ("dqn (greedy) − expert, paired seed by seed", "≥ −1"),
+                ("dqn (greedy) − the best rule, paired seed by seed",
+                 "beats by > 2 paired s.e. (the bar a learned policy must clear)"),
                 ("dqn (greedy) crash rate", "≤ 2% (the learning test)"),
                 ("dqn (greedy) speed − always-stay's", "> +1 m/s (the learning test)"),
                 ("training time; the whole command", "—")]

@@ -1,9 +1,10 @@
 """Evaluation over fixed seeds: the trained greedy policy beside every reference, on the same episodes.
 
 The references of lane switching are uniform random, each constant policy
-(always-left, always-stay, always-right) and the rule-based expert
-(actors/evaluation/expert.py); any other env gets random and one constant policy per
-action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
+(always-left, always-stay, always-right), the rule-based expert
+(actors/evaluation/expert.py) and the hand-written rules that leave safety to the
+env's guard (farthest-gap, guard-decides: actors/evaluation/rules.py); any other env
+gets random and one constant policy per action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
 Episodes run in a pool of processes (one torch thread each), and the
 references' results are kept per env config, seeds and code (they do not
 depend on training; actors/evaluation/reference_store.py), so a run pays only for its own policy.
@@ -25,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lanebus.actors.evaluation import reference_store
+from lanebus.actors.evaluation.rules import RULES
 from lanebus.actors.rollout.policies import ConstantPolicy, EnvMasked, RandomPolicy, behaviour_policy
 from lanebus.common.bus.weights import load_checkpoint
 from lanebus.common.config import RunConfig
@@ -131,6 +133,7 @@ def reference_specs(env) -> list[tuple[str, tuple]]:
         for label, name in (("LANE_LEFT", "always-left"), ("IDLE", "always-stay"), ("LANE_RIGHT", "always-right")):
             specs.append((name, ("constant", int(indexes[label]))))
         specs.append(("expert", ("expert",)))
+        specs += [(name, ("rule", name)) for name in RULES]
     else:
         specs += [(f"always-{a}", ("constant", a)) for a in range(env_spec(env)[1])]
     return specs
@@ -146,6 +149,8 @@ def _policy(spec: tuple, env, cfg: RunConfig, seed: int):
         from lanebus.actors.evaluation.expert import LaneSwitchExpert
 
         return LaneSwitchExpert(env)
+    if kind == "rule":
+        return RULES[spec[1]](env)
     if kind == "trained":
         return greedy_policy_from_checkpoint(cfg, spec[1], env)
     raise ValueError(f"unknown policy spec {spec!r}")
@@ -259,23 +264,26 @@ def beats(a: EvalResult, b: EvalResult, z: float = 2.0) -> bool:
 
 
 def format_eval(results: list[dict]) -> str:
-    """The evaluation table; the best constant policy is marked, and the trained policy set against it."""
+    """The evaluation table; the best constant policy and the best rule are marked, and the trained policy set
+    against them."""
     constants = [r for r in results if r["policy"].startswith("always-")]
     best_constant = max(constants, key=lambda r: r["mean_return"])["policy"] if constants else None
+    rules = [r for r in results if r["policy"] in ("expert", *RULES)]
+    best_rule = max(rules, key=lambda r: r["mean_return"])["policy"] if rules else None
     rows = [f"evaluation over {results[0]['episodes']} fixed seeds (mean ± std, ± standard error):",
             f"{'policy':<18} {'mean return':>11} {'± std':>7} {'± s.e.':>7} {'crash rate':>10} "
             f"{'speed m/s':>9} {'lane chg':>8} {'length':>7}"]
     for r in results:
-        name = r["policy"] + (" *" if r["policy"] == best_constant else "")
+        name = r["policy"] + (" *" if r["policy"] == best_constant else " ^" if r["policy"] == best_rule else "")
         speed = "-" if r["mean_speed"] != r["mean_speed"] else f"{r['mean_speed']:.2f}"
         rows.append(f"{name:<18} {r['mean_return']:>11.2f} {r['std_return']:>7.2f} {r['stderr_return']:>7.2f} "
                     f"{r['crash_rate']:>10.2f} {speed:>9} {r['lane_changes']:>8.1f} {r['mean_length']:>7.1f}")
     if best_constant:
-        rows.append("* the best constant policy")
+        rows.append("* the best constant policy" + ("; ^ the best rule" if best_rule else ""))
     trained = [r for r in results if r["policy"].endswith("(greedy)")]
     by_name = {r["policy"]: r for r in results}
     for t in trained:
-        for ref in ("always-stay", best_constant, "expert"):
+        for ref in ("always-stay", best_constant, "expert", best_rule):
             if ref in by_name:
                 a, b = EvalResult(**t), EvalResult(**by_name[ref])
                 diff, se, verdict = compare(a, b)

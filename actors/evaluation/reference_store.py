@@ -37,11 +37,11 @@ SHIPPED = Path(__file__).with_name("shipped_references")
 
 def _driving_code() -> bytes:
     """The source of every module the references' driving depends on."""
-    from lanebus.actors.evaluation import expert
+    from lanebus.actors.evaluation import expert, rules
     from lanebus.actors.rollout import policies
     from lanebus.common.envs import factory, fast_road, fast_sim, fast_vehicles, lane_safety, lane_switch
 
-    modules = (expert, policies, lane_switch, factory, lane_safety, fast_sim, fast_road, fast_vehicles)
+    modules = (expert, rules, policies, lane_switch, factory, lane_safety, fast_sim, fast_road, fast_vehicles)
     return b"".join(Path(m.__file__).read_bytes() for m in modules)
 
 

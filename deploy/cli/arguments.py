@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from lanebus.actors.evaluation.rules import RULES
 from lanebus.common.config import HostConfig, RunConfig
 from lanebus.common.config.options import add_arguments
 from lanebus.deploy.cli.config import HOST_OPTIONS
@@ -117,7 +118,7 @@ def eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", metavar="OUT.gif", help="also render one episode into an animated GIF "
                                                       "(highway-env's offscreen renderer)")
     p.add_argument("--video-policy", default="trained",
-                   choices=["trained", "expert", "always-stay", "always-left", "always-right", "random"],
+                   choices=["trained", "expert", *RULES, "always-stay", "always-left", "always-right", "random"],
                    help="which policy --video shows (default: trained)")
     p.add_argument("--video-seed", type=int, default=None,
                    help="reset seed of the video's episode (default: the first evaluation seed)")

@@ -67,12 +67,13 @@ def test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason(tmp_
     assert not [r for r in learning + speed if r[1].startswith("failed:")], "a stage failed:\n" + res.stderr[-4000:]
 
     # the default run's rows: its greedy policy and the references on the same seeds, the paired differences
+    # (against always-stay, the expert and the best rule)
     by_what = {r[0].split(",")[0]: r for r in learning}
-    for name in ("dqn (greedy)", "always-stay", "expert", "random"):
+    for name in ("dqn (greedy)", "always-stay", "expert", "farthest-gap", "guard-decides", "random"):
         assert re.match(r"-?\d+\.\d\d ± \d+\.\d\d;", by_what[name][1]), by_what[name]
     paired = [r for r in learning if "paired seed by seed" in r[0]]
     difference = r"[-+]\d+\.\d\d ± \d+\.\d\d"
-    assert len(paired) == 2 and all(re.match(difference + r" \((beats|ties|below)\)", r[1]) for r in paired)
+    assert len(paired) == 3 and all(re.match(difference + r" \((beats|ties|below)\)", r[1]) for r in paired)
     assert by_what["CartPole-v1 DQN"][1].startswith("not measured in this report (`--only")  # left out here
     # the speed rows this test ran: figures from the benches' own output
     fast = next(r for r in ran if r[0].startswith("fast ÷ stock"))
