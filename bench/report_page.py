@@ -99,9 +99,10 @@ def render(stages: list[Stage], ctx: dict, head: dict, out: Path) -> str:
         "",
         "The default `lanebus train` (DQN on lanebus/LaneSwitch-v0, the lane-change guard on, checkpoint selection "
         "on) and its greedy policy beside the references on the same evaluation seeds (mean ± standard error; "
-        "the differences are paired, seed by seed); CartPole DQN as the fast sanity line.",
+        "the differences are paired, seed by seed); CartPole DQN as the fast sanity line; last, whether the "
+        "references shipped for the default task hold for today's code.",
         "",
-        *_table(by["default-run"].rows + by["cartpole"].rows),
+        *_table(by["default-run"].rows + by["cartpole"].rows + by["references"].rows),
         "",
         *_pictures(by, ctx, out),
         "## Speed", "", *_table([r for k in SECTIONS["speed"] for r in by[k].rows]), "",
