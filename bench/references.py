@@ -10,7 +10,7 @@ the references drive with and highway-env and gymnasium versions. Change any of 
 says so) and run this again; files of keys that no longer hold are removed. ``bench/report.py`` runs it
 with the results page.
 
-    python bench/references.py            # play them if the shipped ones are stale (about 200 CPU-seconds)
+    python bench/references.py            # play them if the shipped ones are stale (100 episodes each)
     python bench/references.py --check    # exit 1 if they are stale, playing nothing
 """
 

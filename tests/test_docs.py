@@ -203,6 +203,8 @@ bench_size() {
     bench/sb3_side_by_side.py) echo --steps 300 --episodes 2 ;;
     bench/lane_switch_figures.py) echo -- --steps 300 --eval.episodes 2 --eval.select-every 0 ;;
     bench/lane_share.py|bench/best_vs_last.py) echo --episodes 2 ;;
+    bench/planner_room.py) echo --seeds 1 --horizon 1 --processes 1 -- --env.duration 3 ;;
+    bench/references.py) echo --check ;;
     bench/report.py) echo --quick ;;
   esac
 }
