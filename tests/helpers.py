@@ -47,3 +47,24 @@ def credentials_of_a_dead_launcher(endpoint: str, run: str = "local") -> None:
     launcher killed with SIGKILL does (into ``$LANEBUS_CREDENTIALS_DIR``)."""
     code = f"import os; from lanebus.common.bus.credentials import RunCredentials; RunCredentials.create({endpoint!r}, {run!r}); os._exit(0)"
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=60)
+
+
+def middle_lane_scene(env):
+    """A road scene set up by hand: ``env``'s ego (lane switching, reset) moved to the middle lane and left alone
+    on the road; returns ``place(lane, ahead, dv=0.0)``, which puts a car ``ahead`` m ahead of the ego (negative:
+    behind) in lane 0, 1 or 2, as fast as the ego plus ``dv``."""
+    road, ego = env.unwrapped.road, env.unwrapped.vehicle
+    _from, _to, _ = ego.lane_index
+    lanes = [road.network.get_lane((_from, _to, i)) for i in range(3)]
+    s, _ = lanes[ego.lane_index[2]].local_coordinates(ego.position)
+    ego.lane_index = ego.target_lane_index = (_from, _to, 1)
+    ego.position = lanes[1].position(s, 0.0)
+    road.vehicles = [ego]
+
+    def place(lane: int, ahead: float, dv: float = 0.0) -> None:
+        car = ego.create_from(ego)
+        car.lane_index = car.target_lane_index = (_from, _to, lane)
+        car.position, car.speed = lanes[lane].position(s + ahead, 0.0), ego.speed + dv
+        road.vehicles.append(car)
+
+    return place

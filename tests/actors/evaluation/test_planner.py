@@ -12,7 +12,7 @@ import pytest
 from lanebus.actors.evaluation.planner import LookaheadPlanner
 from lanebus.common.config import EnvConfig
 from lanebus.common.envs.factory import make_env
-from tests.helpers import ROOT
+from tests.helpers import ROOT, middle_lane_scene
 
 
 def _scene():
@@ -20,18 +20,9 @@ def _scene():
     in the right lane."""
     env = make_env(EnvConfig(cars=1), seed=0)
     env.reset(seed=1)
-    road, ego = env.unwrapped.road, env.unwrapped.vehicle
-    _from, _to, _ = ego.lane_index
-    lanes = [road.network.get_lane((_from, _to, i)) for i in range(3)]
-    s, _ = lanes[ego.lane_index[2]].local_coordinates(ego.position)
-    ego.lane_index = ego.target_lane_index = (_from, _to, 1)
-    ego.position = lanes[1].position(s, 0.0)
-    road.vehicles = [ego]
-    for lane, ahead, dv in ((1, 20.0, -12.0), (2, 0.0, 0.0)):
-        car = ego.create_from(ego)
-        car.lane_index = car.target_lane_index = (_from, _to, lane)
-        car.position, car.speed = lanes[lane].position(s + ahead, 0.0), ego.speed + dv
-        road.vehicles.append(car)
+    place = middle_lane_scene(env)
+    place(1, 20.0, dv=-12.0)
+    place(2, 0.0)
     return env
 
 

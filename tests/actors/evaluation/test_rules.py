@@ -6,29 +6,15 @@ from lanebus.actors.evaluation.expert import LaneSwitchExpert
 from lanebus.actors.evaluation.rules import FarthestGap, GuardDecides
 from lanebus.common.config import EnvConfig
 from lanebus.common.envs.factory import make_env
+from tests.helpers import middle_lane_scene
 
 
 @pytest.fixture
 def scene():
-    """The ego in the middle lane at its speed, and a function placing a car ``ahead`` m ahead (negative:
-    behind) in lane 0, 1 or 2, as fast as the ego plus ``dv``."""
+    """The ego in the middle lane, alone, and a function placing cars around it (tests/helpers.py)."""
     env = make_env(EnvConfig(cars=1), seed=0)
     env.reset(seed=1)
-    road, ego = env.unwrapped.road, env.unwrapped.vehicle
-    _from, _to, _ = ego.lane_index
-    lanes = [road.network.get_lane((_from, _to, i)) for i in range(3)]
-    s, _ = lanes[ego.lane_index[2]].local_coordinates(ego.position)
-    ego.lane_index = ego.target_lane_index = (_from, _to, 1)
-    ego.position = lanes[1].position(s, 0.0)
-    road.vehicles = [ego]
-
-    def place(lane: int, ahead: float, dv: float = 0.0):
-        car = ego.create_from(ego)
-        car.lane_index = car.target_lane_index = (_from, _to, lane)
-        car.position, car.speed = lanes[lane].position(s + ahead, 0.0), ego.speed + dv
-        road.vehicles.append(car)
-
-    yield env, place
+    yield env, middle_lane_scene(env)
     env.close()
 
 
