@@ -71,7 +71,6 @@ SLOW = (  # longest first: tests go to the workers one at a time in this order (
     "tests/deploy/launch/test_stalls.py",
     "tests/deploy/launch/test_stalled_subscriber.py",
     "tests/deploy/launch/test_learner_restart.py",
-    "tests/common/envs/test_lane_switch.py::test_the_expert_and_the_rules_beat_every_constant_policy_on_fixed_seeds",
     "tests/deploy/launch/test_actor_restart.py",
     "tests/deploy/launch/test_router.py",
     "tests/common/envs/test_fast_sim.py::test_the_kinematics_observation_is_the_stock_array",

@@ -200,7 +200,7 @@ bench_size() {
     bench/piece_cost.py) echo --calls 200 --repeats 1 ;;
     bench/policy_forward.py) echo --calls 100 --repeats 1 --env-steps 50 ;;
     bench/broadcast_latency.py) echo --actors-list 2 --steps 1000 ;;
-    bench/sb3_side_by_side.py) echo --steps 300 --episodes 2 ;;
+    bench/sb3_side_by_side.py) echo --steps 300 --episodes 2 --actors 1 ;;
     bench/lane_switch_figures.py) echo -- --steps 300 --eval.episodes 2 --eval.select-every 0 ;;
     bench/lane_share.py|bench/best_vs_last.py) echo --episodes 2 ;;
     bench/planner_room.py) echo --seeds 1 --horizon 1 --processes 1 -- --env.duration 3 ;;

@@ -35,7 +35,7 @@ def test_the_default_tasks_references_ship_for_todays_code():
     assert res.returncode == 0 and "current" in res.stdout, res.stdout + res.stderr
 
 
-@pytest.mark.parametrize("index", [0, 57])
+@pytest.mark.parametrize("index", [0, 57, 99])
 def test_the_shipped_references_replay_to_the_same_returns(index):
     """Episode ``index`` of each shipped reference, played again now, scores what the file says."""
     cfg, key = _default_key()
@@ -78,3 +78,18 @@ def test_an_evaluation_plays_the_references_once_then_reads_them_back(tmp_path, 
     reference_store.save(kept.stem, on_file)
     again = evaluate_run(cfg, None, processes=1)
     assert again[1].mean_return == -1.0 and list(again[0].returns) == list(first[0].returns)
+
+
+def test_on_the_default_tasks_100_seeds_the_expert_and_the_rules_beat_every_constant_policy():
+    """Read from the shipped results (current for today's code and true, by the two tests above), so on all
+    100 evaluation seeds with the guard on, as by default."""
+    cfg, key = _default_key()
+    results = {r["policy"]: r for r in reference_store.load(key)}
+    constants = [r for name, r in results.items() if name.startswith("always-")]
+    assert len(constants) == 3 and results["random"]["episodes"] == 100
+    for name in ("expert", "farthest-gap", "guard-decides"):
+        rule = results[name]
+        for constant in constants:
+            assert rule["mean_return"] > constant["mean_return"] + 1.5, (rule, constant)
+            assert rule["mean_speed"] > constant["mean_speed"] + 1.5, (rule, constant)
+        assert rule["crash_rate"] == 0.0 and rule["lane_changes"] >= 1.0, rule

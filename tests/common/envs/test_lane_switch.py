@@ -3,9 +3,6 @@
 import numpy as np
 import pytest
 
-from lanebus.actors.evaluation.evaluate import play_episode, summarize
-from lanebus.actors.evaluation.expert import LaneSwitchExpert
-from lanebus.actors.rollout.policies import ConstantPolicy
 from lanebus.common.config import ConfigError, EnvConfig
 from lanebus.common.envs.factory import make_env, stay_action
 from lanebus.common.envs.lane_switch import (
@@ -102,24 +99,6 @@ def test_variants_and_bad_options():
         EnvConfig(traffic_speeds=(0.5, 20.0))
     with pytest.raises(ConfigError, match="primitives"):
         EnvConfig(variant="stock", actions="primitives")
-
-
-def test_the_expert_and_the_rules_beat_every_constant_policy_on_fixed_seeds():
-    from lanebus.actors.evaluation.rules import RULES
-
-    env = make_env(EnvConfig(), seed=0)
-    seeds = range(10_000, 10_012)
-    expert = summarize("expert", [play_episode(env, LaneSwitchExpert(env), s) for s in seeds])
-    rules = [summarize(name, [play_episode(env, rule(env), s) for s in seeds]) for name, rule in RULES.items()]
-    for action in (0, 1, 2):
-        constant = summarize(f"always-{action}", [play_episode(env, ConstantPolicy(action), s) for s in seeds])
-        assert expert.mean_return > constant.mean_return + 1.5, (expert, constant)
-        assert expert.mean_speed > constant.mean_speed + 1.5
-        for rule in rules:  # with the guard on, as by default, a rule that leaves safety to it
-            assert rule.mean_return > constant.mean_return + 1.5 and rule.mean_speed > constant.mean_speed + 1.5, \
-                (rule, constant)
-    assert expert.crash_rate == 0.0 and expert.lane_changes >= 1.0
-    assert all(rule.crash_rate == 0.0 and rule.lane_changes >= 1.0 for rule in rules), rules
 
 
 def test_the_lanes_observation_by_hand():
