@@ -26,7 +26,7 @@ from dataclasses import asdict
 
 from tqdm import tqdm
 
-from lanebus.actors.evaluation.evaluate import _policy, compare, play_episode, reference_specs, summarize
+from lanebus.actors.evaluation.evaluate import compare, play_episode, policy_by_name, reference_specs, summarize
 from lanebus.actors.evaluation.planner import LookaheadPlanner
 from lanebus.actors.evaluation.rules import RULES
 from lanebus.common.config import LANE_SWITCH_ID, RunConfig
@@ -43,7 +43,8 @@ def play_seed(job: tuple[str, int, int, str]) -> dict:
     cfg_json, seed, horizon, base = job
     cfg = from_dict(RunConfig, json.loads(cfg_json))
     env = make_env(cfg.env)
-    out = {name: asdict(play_episode(env, _policy(spec, env, cfg, seed), seed)) for name, spec in reference_specs(env)}
+    out = {name: asdict(play_episode(env, policy_by_name(name, env, cfg, seed=seed), seed))
+           for name, _ in reference_specs(env)}
     planner = LookaheadPlanner(env, horizon, base)
     out["planner"] = asdict(play_episode(env, planner, seed))
     out["planner"]["copies"] = planner.copies

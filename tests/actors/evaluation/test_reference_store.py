@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from lanebus.actors.evaluation import reference_store
-from lanebus.actors.evaluation.evaluate import _policy, evaluate_run, play_episode, reference_specs
+from lanebus.actors.evaluation.evaluate import evaluate_run, play_episode, policy_by_name, reference_specs
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import from_dict
 from lanebus.common.envs.factory import make_env
@@ -46,9 +46,9 @@ def test_the_shipped_references_replay_to_the_same_returns(index):
     env = make_env(cfg.env)
     specs = reference_specs(env)
     assert sorted(shipped) == sorted(n for n, _ in specs)
-    for name, spec in specs:
+    for name, _ in specs:
         seed = cfg.eval.seed + index
-        ep = play_episode(env, _policy(spec, env, cfg, seed), seed)
+        ep = play_episode(env, policy_by_name(name, env, cfg, seed=seed), seed)
         assert shipped[name]["episodes"] == cfg.eval.episodes
         assert math.isclose(ep.ret, shipped[name]["returns"][index], abs_tol=1e-9), (name, ep, shipped[name])
     env.close()
