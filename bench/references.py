@@ -21,21 +21,13 @@ import sys
 from dataclasses import asdict
 
 from lanebus.actors.evaluation import reference_store
-from lanebus.actors.evaluation.evaluate import evaluate_run, reference_specs
+from lanebus.actors.evaluation.evaluate import evaluate_run, references_key
 from lanebus.common.config import RunConfig
-from lanebus.common.envs.factory import make_env
 
 
 def shipped_tasks() -> list[RunConfig]:
     """The run configs whose references ship: the default task."""
     return [RunConfig()]
-
-
-def key_of(cfg: RunConfig) -> str:
-    env = make_env(cfg.env)
-    names = [name for name, _ in reference_specs(env)]
-    env.close()
-    return reference_store.reference_key(cfg, [cfg.eval.seed + k for k in range(cfg.eval.episodes)], names)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     folder = reference_store.SHIPPED
     wanted = {}
     for cfg in shipped_tasks():
-        key = key_of(cfg)
+        key = references_key(cfg)
         wanted[key] = cfg
         current = (folder / f"{key}.json").is_file()
         print(f"{cfg.env.id} ({cfg.env.variant}), seeds {cfg.eval.seed}..{cfg.eval.seed + cfg.eval.episodes - 1}: "

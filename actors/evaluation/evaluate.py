@@ -35,7 +35,8 @@ from lanebus.common.envs.factory import crashed, env_spec, make_env
 from lanebus.common.threads import set_single_thread
 
 __all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
-           "reference_specs", "policy_by_name", "evaluate_run", "paired", "compare", "beats", "format_eval"]
+           "reference_specs", "references_key", "policy_by_name", "evaluate_run", "paired", "compare", "beats",
+           "format_eval"]
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,14 @@ def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
     out = [asdict(play_episode(env, fixed or _policy(spec, env, cfg, s), s)) for s in seeds]
     env.close()
     return out
+
+
+def references_key(cfg: RunConfig) -> str:
+    """The key under which ``cfg``'s evaluation keeps its references' results (reference_store.py)."""
+    env = make_env(cfg.env)
+    names = [n for n, _ in reference_specs(env)]
+    env.close()
+    return reference_store.reference_key(cfg, [cfg.eval.seed + k for k in range(cfg.eval.episodes)], names)
 
 
 def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:

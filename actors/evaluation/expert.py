@@ -47,7 +47,8 @@ class LaneSwitchExpert:
         indexes = self.env.action_type.actions_indexes
         self.stay, self.left, self.right = indexes["IDLE"], indexes["LANE_LEFT"], indexes["LANE_RIGHT"]
 
-    def _gaps(self, ego, lane_index):
+    def gaps(self, ego, lane_index):
+        """(car ahead, gap to it, car behind, gap to it) in ``lane_index`` at the ego's position [m]; inf: none."""
         front, rear = ego.road.neighbour_vehicles(ego, lane_index)
         lane = ego.road.network.get_lane(lane_index)
         s = lane.local_coordinates(ego.position)[0]
@@ -57,7 +58,7 @@ class LaneSwitchExpert:
 
     def lane_speed(self, ego, lane_index) -> float:
         r, v_set = self.rules, ego.target_speed
-        front, gap_front, _, _ = self._gaps(ego, lane_index)
+        front, gap_front, _, _ = self.gaps(ego, lane_index)
         if front is None or gap_front > r.lookahead:
             return v_set
         return min(v_set, front.speed + max(0.0, gap_front - r.s0) / r.horizon)

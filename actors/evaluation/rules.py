@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from lanebus.actors.evaluation.expert import ExpertRules, LaneSwitchExpert
+from lanebus.actors.evaluation.expert import LaneSwitchExpert
 
 __all__ = ["FarthestGap", "GuardDecides", "RULES"]
 
@@ -35,7 +35,7 @@ class FarthestGap:
         self.env, self.hysteresis, self.lookahead = env.unwrapped, hysteresis, lookahead
 
     def gap_ahead(self, ego, lane_index) -> float:
-        _, gap_front, _, _ = self.expert._gaps(ego, lane_index)
+        _, gap_front, _, _ = self.expert.gaps(ego, lane_index)
         return min(gap_front, self.lookahead) if not math.isinf(gap_front) else self.lookahead
 
     def select_action(self, obs=None) -> tuple[int, float]:
@@ -55,9 +55,6 @@ class FarthestGap:
 
 class GuardDecides(LaneSwitchExpert):
     """The expert's lane choice with every gap taken as safe: the env's guard decides."""
-
-    def __init__(self, env, rules: ExpertRules = ExpertRules()):
-        super().__init__(env, rules)
 
     def safe(self, ego, lane_index) -> bool:
         return True

@@ -210,11 +210,12 @@ class RunCredentials:
         holder = _live_holder(endpoint)
         if holder is None and creds.users_file.exists():  # a users file with no live identity file: a leftover
             creds.users_file.unlink(missing_ok=True)
-        try:  # the users file is the claim: created exclusively, so of two launchers starting at once one wins
-            fd = os.open(creds.users_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600) if holder is None else None
-        except FileExistsError:
-            fd, holder = None, _live_holder(endpoint) or {"run": "?", "owner": {}}
-        if fd is None:
+        if holder is None:
+            try:  # the users file is the claim: created exclusively, so of two launchers starting at once one wins
+                fd = os.open(creds.users_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            except FileExistsError:
+                holder = _live_holder(endpoint) or {"run": "?", "owner": {}}
+        if holder is not None:
             owner = holder.get("owner") or {}
             raise EndpointInUse(f"{endpoint} is in use by run {holder.get('run', '?')!r} (its launcher, pid "
                                 f"{owner.get('pid', '?')} on {owner.get('host', '?')}, still runs): give this run "

@@ -9,7 +9,13 @@ import sys
 import pytest
 
 from lanebus.actors.evaluation import reference_store
-from lanebus.actors.evaluation.evaluate import evaluate_run, play_episode, policy_by_name, reference_specs
+from lanebus.actors.evaluation.evaluate import (
+    evaluate_run,
+    play_episode,
+    policy_by_name,
+    reference_specs,
+    references_key,
+)
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import from_dict
 from lanebus.common.envs.factory import make_env
@@ -17,11 +23,7 @@ from tests.helpers import ROOT
 
 
 def _default_key() -> tuple[RunConfig, str]:
-    cfg = RunConfig()
-    env = make_env(cfg.env)
-    names = [n for n, _ in reference_specs(env)]
-    env.close()
-    return cfg, reference_store.reference_key(cfg, [cfg.eval.seed + k for k in range(cfg.eval.episodes)], names)
+    return RunConfig(), references_key(RunConfig())
 
 
 def test_the_default_tasks_references_ship_for_todays_code():
