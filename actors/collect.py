@@ -23,6 +23,7 @@ from lanebus.common.bus.weights import load_checkpoint
 from lanebus.common.config import RunConfig
 from lanebus.common.config.algorithms import unroll
 from lanebus.common.config.options import from_dict
+from lanebus.common.config.seeds import actor_seed
 from lanebus.common.envs.factory import env_spec, make_env
 
 __all__ = ["CollectActor", "EpsilonMix"]
@@ -54,7 +55,7 @@ class CollectActor(CreditedActor):
 
     def setup(self) -> None:
         cfg, c = self.cfg, self.cfg.collect
-        seed = cfg.seed + 1000 * (self.ident + 1)
+        seed = actor_seed(cfg.seed, self.ident)
         self.env = make_env(cfg.env, seed=seed)
         policy_cfg = cfg
         if c.policy == "trained":  # the network as the checkpoint's run built it

@@ -27,6 +27,7 @@ from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import check_generation, check_weights
 from lanebus.common.config import RunConfig, auto_actor_count
 from lanebus.common.config.algorithms import algorithm
+from lanebus.common.config.seeds import actor_seed
 from lanebus.common.envs.factory import env_spec, make_env
 
 __all__ = ["SearchActor", "LatestGeneration", "score"]
@@ -85,7 +86,7 @@ class SearchActor(ActorRole):
 
     def setup(self) -> None:
         cfg = self.cfg
-        self.env = make_env(cfg.env, seed=cfg.seed + 1000 * (self.ident + 1))
+        self.env = make_env(cfg.env, seed=actor_seed(cfg.seed, self.ident))
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions, seed=cfg.seed + self.ident, greedy=True)
         self.player = EnvMasked(self.policy, self.env) if cfg.env.mask_no_ops else self.policy

@@ -4,8 +4,10 @@ The planner (actors/evaluation/planner.py) plays copies of the true simulator be
 the ceiling of what a policy could score; the rules (the expert, farthest-gap, guard-decides) are what a
 learned policy must beat to have shown anything. Where the planner is not well above the best rule, the task
 leaves learning nothing to find. Every policy plays the same seeds, ``--seed`` + k for k < ``--seeds``
-(30000+ by default: apart from the evaluation's 10000+ and checkpoint selection's 20000+), and the room is the
-paired difference, planner minus the best rule, with its standard error.
+(the development set by default, 20000+, which checkpoint selection also plays: a default is chosen there,
+never on the test set the evaluation reports; common/config/seeds.py), and the room is the paired
+difference, planner minus the best rule, with its standard error. The planner here is played with this
+script's ``--horizon`` and ``--base``; the references' own planner (the evaluation table's) is left out.
 
 The task is the one the `lanebus train` flags after ``--`` make (the default task without any), so a
 candidate is judged exactly as it would be trained:
@@ -26,11 +28,19 @@ from dataclasses import asdict
 
 from tqdm import tqdm
 
-from lanebus.actors.evaluation.evaluate import compare, play_episode, policy_by_name, reference_specs, summarize
+from lanebus.actors.evaluation.evaluate import (
+    PLANNER,
+    compare,
+    play_episode,
+    policy_by_name,
+    reference_specs,
+    summarize,
+)
 from lanebus.actors.evaluation.planner import LookaheadPlanner
 from lanebus.actors.evaluation.rules import RULES
 from lanebus.common.config import LANE_SWITCH_ID, RunConfig
 from lanebus.common.config.options import from_dict, to_dict
+from lanebus.common.config.seeds import DEV_SEED
 from lanebus.common.envs.factory import make_env
 from lanebus.common.threads import set_single_thread
 
@@ -44,7 +54,7 @@ def play_seed(job: tuple[str, int, int, str]) -> dict:
     cfg = from_dict(RunConfig, json.loads(cfg_json))
     env = make_env(cfg.env)
     out = {name: asdict(play_episode(env, policy_by_name(name, env, cfg, seed=seed), seed))
-           for name, _ in reference_specs(env)}
+           for name, _ in reference_specs(env) if name != PLANNER}
     planner = LookaheadPlanner(env, horizon, base)
     out["planner"] = asdict(play_episode(env, planner, seed))
     out["planner"]["copies"] = planner.copies
@@ -71,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=30, help="seeds every policy plays (default: 30)")
-    ap.add_argument("--seed", type=int, default=30_000, help="the first seed; seed k is this + k (default: 30000)")
+    ap.add_argument("--seed", type=int, default=DEV_SEED,
+                    help=f"the first seed; seed k is this + k (default: {DEV_SEED}, the development set)")
     ap.add_argument("--horizon", type=int, default=12,
                     help="steps the planner's base rule drives each copy after its first action (default: 12)")
     ap.add_argument("--base", default="guard-decides", choices=list(RULES),

@@ -37,6 +37,7 @@ def parse_references(res: Result, ctx: dict) -> list[Row]:
 
 def parse_default_run(res: Result, ctx: dict) -> list[Row]:
     from lanebus.actors.evaluation.evaluate import EvalResult, compare
+    from lanebus.actors.evaluation.table import best_rule, share
 
     run_dir = _run_dir(ctx["runs"], "report-default")
     ctx["default_run_dir"] = run_dir
@@ -54,11 +55,16 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
                 f"{_fmt_ret(greedy)}; crashed in {round(greedy['crash_rate'] * n)} of {n}; "
                 f"{greedy['mean_speed']:.2f} m/s; {greedy['lane_changes']:.1f} lane changes",
                 "beats always-stay (rows below)", "—", cmd)]
-    for name in ("always-stay", "expert", "farthest-gap", "guard-decides", "random"):
+    for name in ("always-stay", "expert", "farthest-gap", "guard-decides", "planner", "random"):
         if name in by:
             r = by[name]
             rows.append(Row(f"{name}, same seeds", f"{_fmt_ret(r)}; crashed in {round(r['crash_rate'] * n)} of {n}; "
                             f"{r['mean_speed']:.2f} m/s", "— (reference)", "—", cmd))
+    part, rule = share(greedy, summary["eval"]), best_rule(summary["eval"])
+    if part is not None and rule is not None:
+        rows.append(Row(f"{greedy_name}, its share of the way from the best constant policy to the planner",
+                        f"{part:.0%} (the best rule's, {rule['policy']}: {share(rule, summary['eval']):.0%})",
+                        "above the best rule's", yes(greedy["mean_return"] > rule["mean_return"]), cmd))
     a, b = EvalResult(**greedy), EvalResult(**stay)
     diff, se, verdict = compare(a, b)
     rows.append(Row(f"{greedy_name} − always-stay, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
@@ -69,9 +75,8 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
         rows.append(Row(f"{greedy_name} − expert, paired seed by seed", f"{diff:+.2f} ± {se:.2f} ({verdict})",
                         "≥ −1 (within a return point of the expert)",
                         yes(diff >= -1.0), cmd))
-    rules = [by[name] for name in ("expert", "farthest-gap", "guard-decides") if name in by]
-    if rules:
-        best = max(rules, key=lambda r: r["mean_return"])
+    best = best_rule(summary["eval"])
+    if best:
         diff, se, verdict = compare(a, EvalResult(**best))
         rows.append(Row(f"{greedy_name} − the best rule ({best['policy']}), paired seed by seed",
                         f"{diff:+.2f} ± {se:.2f} ({verdict})",
@@ -87,6 +92,26 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
                     f"{summary['train_seconds']:.0f} s for {steps} env steps "
                     f"({summary['learner'].get('learner/steps_per_s', 0):.0f} env steps/s); {duration(res.seconds)} "
                     "with the evaluation", "—", "—", cmd))
+    return rows
+
+
+def parse_task_room(res: Result, ctx: dict) -> list[Row]:
+    path = ctx["work"] / "task_room.json"
+    if not path.is_file():
+        raise StageError("bench/task_room.py wrote no JSON")
+    found = json.loads(path.read_text())
+    first, n = found["seeds"]
+    rows = []
+    for task in found["tasks"]:
+        res_, best, rm = task["results"], task["best_rule"], task["room"]
+        crashes = ", ".join(f"{name} {res_[name]['crash_rate']:.0%}" for name in (best, "planner"))
+        default = task["task"] == "default"
+        rows.append(Row(f"room on task {task['task']} (`{' '.join(task['flags']) or 'no flag'}`): planner − the best "
+                        f"rule, paired, {n} development seeds {first}–{first + n - 1}",
+                        f"{rm['difference']:+.2f} ± {rm['stderr']:.2f} (planner {res_['planner']['mean_return']:.2f}, "
+                        f"{best} {res_[best]['mean_return']:.2f}; crashes: {crashes})",
+                        "≥ +1.5 (a default task with room to learn)" if default else "—",
+                        yes(rm["difference"] >= 1.5) if default else "—", ctx["shown"]["task-room"]))
     return rows
 
 

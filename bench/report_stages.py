@@ -21,11 +21,14 @@ from report_parse import (
     parse_pytest,
     parse_references,
     parse_sb3,
+    parse_task_room,
     parse_updates,
 )
 
 BUDGETS = {  # flags added to each command at each size; full: every bench's documented defaults
     "references": {"full": [], "quick": ["--check"], "tiny": ["--check"]},
+    "task-room": {"full": [], "quick": ["--only", "default", "guard-off", "cost-0.1", "--seeds", "4"],
+                  "tiny": ["--only", "default", "--seeds", "1", "--horizon", "1"]},
     "default-run": {"full": [], "quick": ["--steps", "4000", "--eval.episodes", "10"],
                     "tiny": ["--steps", "400", "--eval.episodes", "2", "--eval.select-episodes", "1"]},
     "cartpole": {"full": [], "quick": ["--steps", "15000", "--eval.episodes", "10"],
@@ -44,7 +47,7 @@ BUDGETS = {  # flags added to each command at each size; full: every bench's doc
             "tiny": ["--steps", "1000", "--episodes", "2"]},
 }
 TIMEOUTS = {"full": 3600.0, "quick": 900.0, "tiny": 300.0}
-SECTIONS = {"learning": ("references", "default-run", "cartpole", "curves", "driving"),
+SECTIONS = {"learning": ("references", "task-room", "default-run", "cartpole", "curves", "driving"),
             "speed": ("env-speed", "updates", "ingest", "actor-efficiency", "broadcast", "sb3"),
             "suite": ("suite-quick", "suite-all")}
 
@@ -63,6 +66,7 @@ def _shown(b: dict) -> dict:
     """The command that measures each stage alone, as the page shows it."""
     return {
         "references": shlex.join(["python", "bench/references.py", *b["references"]]),
+        "task-room": shlex.join(["python", "bench/task_room.py", *b["task-room"]]),
         "default-run": shlex.join(["lanebus", "train", *b["default-run"]]),
         "cartpole": shlex.join(["lanebus", "train", "--config", "deploy/configs/cartpole_dqn.toml", *b["cartpole"]]),
         "curves": "lanebus plot RUN_DIR -o docs/figures/results_curves.png",
@@ -85,7 +89,7 @@ def _need_run(ctx: dict) -> Path:
 
 
 DEFAULT_ROWS = [("dqn (greedy), greedy return", "beats always-stay (rows below)"),
-                ("always-stay, expert, farthest-gap, guard-decides, random on the same seeds", "— (reference)"),
+                ("always-stay, expert, farthest-gap, guard-decides, planner, random on the same seeds", "— (reference)"),
                 ("dqn (greedy) − always-stay, paired seed by seed",
                  "beats by > 1 return point and > 2 paired s.e. (the learning test)"),
                 ("dqn (greedy) − expert, paired seed by seed", "≥ −1"),
@@ -105,6 +109,10 @@ def _learning_stages(b: dict, shown: dict, work: Path, figures: Path, t: float) 
         Stage("references", "learning", "the default task's shipped references (bench/references.py)",
               shown["references"], [("the default task's references shipped with lanebus", "current")],
               lambda c: [py, "bench/references.py", *b["references"]], parse_references, timeout=t),
+        Stage("task-room", "learning", "the room each candidate task leaves (bench/task_room.py)", shown["task-room"],
+              [("room on the default task: planner − the best rule", "≥ +1.5 (a default task with room to learn)")],
+              lambda c: [py, "bench/task_room.py", "--out", str(work / "task_room.json"), *b["task-room"]],
+              parse_task_room, timeout=t * 3),
         Stage("default-run", "learning", "the default run (lanebus train)", shown["default-run"], DEFAULT_ROWS,
               lambda c: [*cli, "train", "--run", "report-default", "--out", str(runs), *b["default-run"]],
               parse_default_run, timeout=t * 2),

@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
+from lanebus.common.config.seeds import train_seed
+
 __all__ = ["SEED_SPACE", "flatten", "load_flat", "noise", "candidate", "advance", "generation_seed", "env_seeds",
            "items", "owner", "assigned"]
 
@@ -80,11 +82,11 @@ def generation_seed(run_seed: int, generation: int, population: int) -> int:
 def env_seeds(run_seed: int, generation: int, episodes: int) -> list[int]:
     """Env reset seeds shared by every candidate of a generation (common random numbers).
 
-    Hashed from the generation number, apart from the perturbation seeds and from the
-    small evaluation seeds (10 000 + k), so training never sees the test episodes by design.
+    Hashed from the generation number, apart from the perturbation seeds, and mapped into the training
+    seeds (common/config/seeds.py), so training never sees a test or development episode by design.
     """
     ss = np.random.SeedSequence([int(run_seed) % SEED_SPACE, int(generation), 0xE5])
-    return [int(s) % 2**31 for s in ss.generate_state(int(episodes), np.uint32)]
+    return [train_seed(int(s)) for s in ss.generate_state(int(episodes), np.uint32)]
 
 
 def items(gen) -> list[tuple[int, int]]:

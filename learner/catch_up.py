@@ -88,6 +88,8 @@ class CatchUp:
         return newest
 
     def _refill(self, msg) -> None:
+        if msg.score_episode:  # a selection episode was never trained on
+            return
         try:
             arrays = check_rollout(msg, self.ingest.limits.obs_shape)
             check_rollout_contents(msg, arrays, self.ingest.limits)

@@ -67,7 +67,7 @@ class Learner(Role):
         self.saved_at = 0.0
         self.resumes_saved = 0
         self.catch_up: CatchUp | None = None  # set while a resumed learner reads what it missed
-        self.env_steps = self.episodes = self.weights_published = 0
+        self.env_steps = self.episodes = self.weights_published = self.select_steps = 0
         self.lag_sum = self.lag_max = 0
         self.recent_returns: deque[float] = deque(maxlen=20)
         self.recent_crashes: deque[float] = deque(maxlen=20)
@@ -129,7 +129,7 @@ class Learner(Role):
             "recent_crashes": list(self.recent_crashes),
             "actor_epochs": {str(a): e for a, e in self.actor_epochs.items()},
             "received_steps": {str(a): n for a, n in self.received_steps.items()},
-            "restarts": self.restarts}
+            "restarts": self.restarts, "select_steps": self.select_steps}
         state.meta["ingest"] = self.ingest.state()
         state.save(self.folder.resume)
         self.saved_at = time.monotonic()
@@ -146,6 +146,7 @@ class Learner(Role):
         m = state.meta["learner"]
         self.env_steps, self.episodes, self.weights_published = m["env_steps"], m["episodes"], m["weights_published"]
         self.lag_sum, self.lag_max = m["lag_sum"], m["lag_max"]
+        self.select_steps = int(m.get("select_steps", 0))
         self.recent_returns.extend(m["recent_returns"])
         self.recent_crashes.extend(m["recent_crashes"])
         self.actor_epochs = {int(a): e for a, e in m["actor_epochs"].items()}
@@ -221,7 +222,7 @@ class Learner(Role):
             **t.metrics(), **ingested, **self.selector.metrics(), **self.caught_up,
             **(self.scores.metrics() if self.scores is not None else {}),
             "learner/restarts": self.restarts, "learner/resume_states": self.resumes_saved,
-            "learner/env_steps": self.env_steps, "learner/episodes": self.episodes,
+            "learner/env_steps": self.env_steps, "learner/episodes": self.episodes, "select/env_steps": self.select_steps,
             "learner/steps_per_s": self.steps_per_s(), "learner/updates": t.updates,
             "learner/updates_per_s": t.updates / self.elapsed, "policy/version": t.version,
             "policy/lag_mean": self.lag_sum / pieces, "policy/lag_max": self.lag_max,
@@ -242,22 +243,24 @@ class Learner(Role):
         if self.actor_epochs.get(msg.actor_id) != msg.actor_epoch:  # a new process under this id
             self.actor_epochs[msg.actor_id] = msg.actor_epoch
             self.received_steps[msg.actor_id] = 0  # its credit counts what *it* has in flight
+        self.received_steps[msg.actor_id] += len(arrays["actions"])
+        if msg.score_episode:  # a selection episode: scored, archived, never trained on nor counted in --steps
+            self.select_steps += len(arrays["actions"])
+            if self.scores is not None and self.scores.observe(msg):
+                log.info("new best greedy score %.2f (weights after %d updates, played by actor %d)",
+                         self.selector.best_score, self.selector.best_updates, msg.actor_id)
+            return
         self.env_steps += len(arrays["actions"])
         self._rate_to = time.monotonic()
         if self._rate_from is None:
             self._rate_from = (self._rate_to, self.env_steps)
-        self.received_steps[msg.actor_id] += len(arrays["actions"])
         lag = self.trainer.version - msg.policy_version
         self.lag_sum += lag
         self.lag_max = max(self.lag_max, lag)
         if msg.terminated or msg.truncated:
             self.episodes += 1
-            if not msg.score_episode:  # the charts are the behaviour policy's; a scoring's are select/
-                self.recent_returns.append(msg.episode_return)
-                self.recent_crashes.append(float(msg.crashed))
-        if self.scores is not None and msg.score_episode and self.scores.observe(msg):
-            log.info("new best greedy score %.2f (weights after %d updates, played by actor %d)",
-                     self.selector.best_score, self.selector.best_updates, msg.actor_id)
+            self.recent_returns.append(msg.episode_return)
+            self.recent_crashes.append(float(msg.crashed))
         self.trainer.observe(msg, arrays)
 
     def _train_step(self) -> bool:

@@ -1,8 +1,8 @@
 """Checkpoint selection by periodic greedy evaluation (as SB3's EvalCallback keeps a best model).
 
 Every ``select_every`` updates the greedy policy (argmax of the network's outputs: Q-values or
-logits) plays ``select_episodes`` episodes on seeds 20000+k, which the final evaluation
-(10000+k) never uses, and the best-scoring weights (of equal scores, the later) are kept; the run's
+logits) plays ``select_episodes`` episodes on seeds DEV_SEED+k (the development set: the final
+evaluation plays the test set, and training resets seed neither; common/config/seeds.py), and the best-scoring weights (of equal scores, the later) are kept; the run's
 checkpoint is then that copy. Who plays them (``--eval.select-by``, resolved by :func:`scored_by`):
 
 - **the learner**, inside its loop (:meth:`BestWeights.maybe_score`): extra env steps on the
@@ -11,8 +11,8 @@ checkpoint is then that copy. Who plays them (``--eval.select-by``, resolved by 
   (``Weights.score_actor/score_episodes/score_seed``), keeps a copy of exactly those weights, and
   that actor plays the episodes greedily with them after its current episode, marking the pieces
   (``Rollout.score_episode`` = k+1). The score is the mean of their returns. Those transitions are
-  ordinary DQN data (replay takes them, the budget counts them), so selection costs no env step
-  that training does not use. One request is open at a time, actors take turns, and a request
+  archived, and the learner neither trains on them nor counts them in the budget (``select/env_steps``):
+  the checkpoint is not chosen on its own training data. One request is open at a time, actors take turns, and a request
   whose episodes have not all come back within ``3 * select_every`` updates is abandoned.
 
 The last weights are always scored by the learner itself (the actors are stopping by then), and
@@ -37,12 +37,13 @@ import numpy as np
 import torch
 
 from lanebus.common.config import EvalConfig
+from lanebus.common.config.seeds import DEV_SEED
 from lanebus.common.envs.factory import action_mask
 from lanebus.common.networks import masked_logits
 
 __all__ = ["greedy_return", "BestWeights", "ActorScores", "scored_by", "SELECTION_SEED"]
 
-SELECTION_SEED = 20_000
+SELECTION_SEED = DEV_SEED
 
 
 def scored_by(cfg: EvalConfig, acting: str, max_episode_steps: int | None, updates_per_step: float) -> str:

@@ -66,6 +66,7 @@ SLOW = (  # longest first: tests go to the workers one at a time in this order (
     "tests/deploy/launch/test_multi_host.py",
     "tests/bench/test_report.py::test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason",
     "tests/system/test_search_learning.py",
+    "tests/system/test_learning_bench.py::test_a_budget_stops_a_seed_and_the_same_command_resumes_it_then_reports",
     "tests/system/test_lane_switch_smoke.py::test_lane_switch_train_smoke_run",
     "tests/system/test_lane_switch_smoke.py::test_a_masked_ppo_run_archives_every_mask_and_acts_within_them",
     "tests/deploy/launch/test_stalls.py",
@@ -87,11 +88,13 @@ SLOW = (  # longest first: tests go to the workers one at a time in this order (
     "tests/deploy/launch/test_coordinator.py::test_an_actor_by_hand_against_trains_own_router_is_refused_not_silently_muted",
     "tests/deploy/launch/test_sigint.py",
     "tests/learner/policy_gradient/test_staleness.py",
+    "tests/actors/evaluation/test_reference_store.py::test_the_shipped_planner_replays_to_the_same_return",
 )
 
 _TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}
 _TRAINING_SCRIPTS = ("bench/report.py", "bench/actor_efficiency.py", "bench/broadcast_latency.py",
-                     "bench/sb3_side_by_side.py", "bench/lane_switch_figures.py")  # each starts `lanebus train`
+                     "bench/sb3_side_by_side.py", "bench/lane_switch_figures.py",
+                     "bench/learning.py")  # each starts `lanebus train`
 _REFUSALS = (1, 2)  # the exit codes of a command that refused to start (argparse's 2, a role's one-line error's 1)
 
 

@@ -68,3 +68,15 @@ def middle_lane_scene(env):
         road.vehicles.append(car)
 
     return place
+
+
+def load_bench(script: str, monkeypatch):
+    """``bench/<script>.py`` as a module (bench/ is no package), registered in sys.modules for the test's length
+    (its dataclasses need it)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"bench_{script}", ROOT / "bench" / f"{script}.py")
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)
+    spec.loader.exec_module(module)
+    return module

@@ -204,7 +204,9 @@ bench_size() {
     bench/lane_switch_figures.py) echo -- --steps 300 --eval.episodes 2 --eval.select-every 0 ;;
     bench/lane_share.py|bench/best_vs_last.py) echo --episodes 2 ;;
     bench/planner_room.py) echo --seeds 1 --horizon 1 --processes 1 -- --env.duration 3 ;;
+    bench/task_room.py) echo --only default --seeds 1 --horizon 1 --processes 1 ;;
     bench/references.py) echo --check ;;
+    bench/learning.py) echo --steps 300 --eval.episodes 2 --eval.select-every 0 --actors 1 ;;  # after its --
     bench/report.py) echo --quick ;;
   esac
 }

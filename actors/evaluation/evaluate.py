@@ -2,12 +2,14 @@
 
 The references of lane switching are uniform random, each constant policy
 (always-left, always-stay, always-right), the rule-based expert
-(actors/evaluation/expert.py) and the hand-written rules that leave safety to the
-env's guard (farthest-gap, guard-decides: actors/evaluation/rules.py); any other env
-gets random and one constant policy per action. Episode k of every policy is reset with seed ``cfg.eval.seed + k``.
-Episodes run in a pool of processes (one torch thread each), and the
-references' results are kept per env config, seeds and code (they do not
-depend on training; actors/evaluation/reference_store.py), so a run pays only for its own policy.
+(actors/evaluation/expert.py), the hand-written rules that leave safety to the
+env's guard (farthest-gap, guard-decides: actors/evaluation/rules.py) and, as the
+ceiling, a lookahead planner on copies of the true simulator (actors/evaluation/planner.py;
+``--eval.planner false`` leaves it out); any other env gets random and one constant policy per
+action. Episode k of every policy is reset with seed ``cfg.eval.seed + k`` (the test set by
+default: common/config/seeds.py). Episodes run in a pool of processes (one torch thread each),
+and the references' episodes are kept per task, policy, seed and code (they do not depend on
+training; actors/evaluation/reference_store.py), so a run pays only for its own policy.
 
     results = evaluate_run(cfg, "runs/local-.../checkpoint.safetensors")
     print(format_eval(results))
@@ -34,9 +36,11 @@ from lanebus.common.config.options import from_dict, to_dict
 from lanebus.common.envs.factory import crashed, env_spec, make_env
 from lanebus.common.threads import set_single_thread
 
-__all__ = ["Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
-           "reference_specs", "references_key", "policy_by_name", "evaluate_run", "paired", "compare", "beats",
-           "format_eval"]
+PLANNER = "planner"  # the reference that sees the true simulator: the ceiling
+PLANNER_COST = 40  # a planner's episode plays about this many episodes' worth of simulator steps
+
+__all__ = ["PLANNER", "Episode", "EvalResult", "play_episode", "summarize", "greedy_policy", "greedy_policy_from_checkpoint",
+           "reference_specs", "references_key", "evaluated_references", "policy_by_name", "evaluate_run", "play_policies", "paired", "compare", "beats"]
 
 
 @dataclass(frozen=True)
@@ -135,6 +139,7 @@ def reference_specs(env) -> list[tuple[str, tuple]]:
             specs.append((name, ("constant", int(indexes[label]))))
         specs.append(("expert", ("expert",)))
         specs += [(name, ("rule", name)) for name in RULES]
+        specs.append((PLANNER, ("planner",)))
     else:
         specs += [(f"always-{a}", ("constant", a)) for a in range(env_spec(env)[1])]
     return specs
@@ -152,6 +157,10 @@ def _policy(spec: tuple, env, cfg: RunConfig, seed: int):
         return LaneSwitchExpert(env)
     if kind == "rule":
         return RULES[spec[1]](env)
+    if kind == "planner":
+        from lanebus.actors.evaluation.planner import LookaheadPlanner
+
+        return LookaheadPlanner(env)
     if kind == "trained":
         return greedy_policy_from_checkpoint(cfg, spec[1], env)
     raise ValueError(f"unknown policy spec {spec!r}")
@@ -180,11 +189,16 @@ def _play_chunk(job: tuple[str, tuple, list[int]]) -> list[dict]:
 
 
 def references_key(cfg: RunConfig) -> str:
-    """The key under which ``cfg``'s evaluation keeps its references' results (reference_store.py)."""
+    """The key under which ``cfg``'s evaluation keeps its references' episodes (reference_store.py)."""
+    return reference_store.task_key(cfg)
+
+
+def evaluated_references(cfg: RunConfig) -> list[tuple[str, tuple]]:
+    """(name, spec) of the references ``cfg``'s evaluation plays: all but the planner with --eval.planner false."""
     env = make_env(cfg.env)
-    names = [n for n, _ in reference_specs(env)]
+    refs = [(n, spec) for n, spec in reference_specs(env) if cfg.eval.planner or n != PLANNER]
     env.close()
-    return reference_store.reference_key(cfg, [cfg.eval.seed + k for k in range(cfg.eval.episodes)], names)
+    return refs
 
 
 def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
@@ -215,36 +229,41 @@ def evaluate_run(cfg: RunConfig, checkpoint: str | Path | None, progress: bool =
     """The trained greedy policy (if ``checkpoint``) and every reference, on seeds eval.seed + k.
 
     ``processes``: worker processes (0: one per core, at most 8, and none for an evaluation of fewer than
-    SPAWN_EPISODES episodes per worker, which plays faster here than workers start); ``progress``: a progress bar.
+    SPAWN_EPISODES episodes per worker, which plays faster here than workers start); ``progress``: a progress bar;
+    ``cache``: take the references' kept episodes and keep those played here (False: play every one, keep none).
     Every episode is seeded, so the results are the same whichever process plays it.
     """
-    env = make_env(cfg.env)
-    refs = reference_specs(env)
-    env.close()
+    refs = evaluated_references(cfg)
     seeds = [cfg.eval.seed + k for k in range(cfg.eval.episodes)]
-    key = reference_store.reference_key(cfg, seeds, [n for n, _ in refs])
-    cached = reference_store.load(key) if cache else None
-    policies = ([(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)))] if checkpoint else []) \
-        + ([] if cached else refs)
-    processes = processes or _worker_count(len(seeds) * len(policies))
-    chunk = max(1, math.ceil(len(seeds) / max(1, processes)))
+    key = reference_store.task_key(cfg)
+    kept = reference_store.load(key) if cache else {}
+    todo = [(f"{cfg.algo} (greedy)", ("trained", str(checkpoint)), seeds)] if checkpoint else []
+    todo += [(name, spec, [s for s in seeds if s not in kept.get(name, {})]) for name, spec in refs]
+    played = play_policies(cfg, [t for t in todo if t[2]], processes, progress, len(seeds) * len(todo))
+    if cache and any(name in dict(refs) for name in played):
+        reference_store.save(key, {name: by_seed for name, by_seed in played.items() if name in dict(refs)})
+    episodes = {name: {**kept.get(name, {}), **played.get(name, {})} for name, _, _ in todo}
+    return [summarize(name, [Episode(**episodes[name][s]) for s in seeds]) for name, _, _ in todo]
+
+
+def play_policies(cfg: RunConfig, todo: list[tuple[str, tuple, list[int]]], processes: int = 0,
+                  progress: bool = False, total: int = 0) -> dict[str, dict[int, dict]]:
+    """Plays each (name, spec, seeds) of ``todo`` in a pool of workers: {name: {seed: Episode fields}}; the bar
+    counts to ``total`` episodes (those not played here count as done)."""
+    episodes = sum(len(seeds) for _, _, seeds in todo)
+    processes = processes or _worker_count(sum(len(seeds) * (PLANNER_COST if spec[0] == "planner" else 1)
+                                               for _, spec, seeds in todo))
     cfg_json = json.dumps(to_dict(cfg))
-    bar = tqdm(total=len(seeds) * (len(policies) + (len(refs) if cached else 0)), unit="ep", desc="eval",
-               disable=not progress, dynamic_ncols=True)
-    labelled = [(name, (cfg_json, spec, seeds[i:i + chunk])) for name, spec in policies
-                for i in range(0, len(seeds), chunk)]
-    if cached:
-        bar.update(len(seeds) * len(refs))  # the cached references count as done
-    per_policy: dict[str, list[Episode]] = {}
-    with bar:
-        for (name, _), played in zip(labelled, _run_jobs([job for _, job in labelled], processes, bar.update)):
-            per_policy.setdefault(name, []).extend(Episode(**e) for e in played)
-    results = [summarize(name, per_policy[name]) for name, _ in policies]
-    if cached:
-        results += [EvalResult(**r) for r in cached]
-    elif cache:
-        reference_store.save(key, [r.as_dict() for r in results if r.policy in dict(refs)])
-    return results
+    labelled = []
+    for name, spec, seeds in todo:
+        chunk = 1 if spec[0] == "planner" else max(1, math.ceil(len(seeds) / max(1, processes)))
+        labelled += [(name, (cfg_json, spec, seeds[i:i + chunk])) for i in range(0, len(seeds), chunk)]
+    out: dict[str, dict[int, dict]] = {}
+    with tqdm(total=max(total, episodes), initial=max(total, episodes) - episodes, unit="ep", desc="eval",
+              disable=not progress, dynamic_ncols=True) as bar:
+        for (name, job), eps in zip(labelled, _run_jobs([job for _, job in labelled], processes, bar.update)):
+            out.setdefault(name, {}).update(zip(job[2], eps))
+    return out
 
 
 def paired(a: EvalResult, b: EvalResult) -> bool:
@@ -270,32 +289,3 @@ def compare(a: EvalResult, b: EvalResult, z: float = 2.0) -> tuple[float, float,
 def beats(a: EvalResult, b: EvalResult, z: float = 2.0) -> bool:
     """True when ``a``'s mean return is above ``b``'s by more than ``z`` standard errors of the difference."""
     return compare(a, b, z)[2] == "beats"
-
-
-def format_eval(results: list[dict]) -> str:
-    """The evaluation table; the best constant policy and the best rule are marked, and the trained policy set
-    against them."""
-    constants = [r for r in results if r["policy"].startswith("always-")]
-    best_constant = max(constants, key=lambda r: r["mean_return"])["policy"] if constants else None
-    rules = [r for r in results if r["policy"] in ("expert", *RULES)]
-    best_rule = max(rules, key=lambda r: r["mean_return"])["policy"] if rules else None
-    rows = [f"evaluation over {results[0]['episodes']} fixed seeds (mean ± std, ± standard error):",
-            f"{'policy':<18} {'mean return':>11} {'± std':>7} {'± s.e.':>7} {'crash rate':>10} "
-            f"{'speed m/s':>9} {'lane chg':>8} {'length':>7}"]
-    for r in results:
-        name = r["policy"] + (" *" if r["policy"] == best_constant else " ^" if r["policy"] == best_rule else "")
-        speed = "-" if r["mean_speed"] != r["mean_speed"] else f"{r['mean_speed']:.2f}"
-        rows.append(f"{name:<18} {r['mean_return']:>11.2f} {r['std_return']:>7.2f} {r['stderr_return']:>7.2f} "
-                    f"{r['crash_rate']:>10.2f} {speed:>9} {r['lane_changes']:>8.1f} {r['mean_length']:>7.1f}")
-    if best_constant:
-        rows.append("* the best constant policy" + ("; ^ the best rule" if best_rule else ""))
-    trained = [r for r in results if r["policy"].endswith("(greedy)")]
-    by_name = {r["policy"]: r for r in results}
-    for t in trained:
-        for ref in ("always-stay", best_constant, "expert", best_rule):
-            if ref in by_name:
-                a, b = EvalResult(**t), EvalResult(**by_name[ref])
-                diff, se, verdict = compare(a, b)
-                how = "paired s.e., seed by seed" if paired(a, b) else "s.e."
-                rows.append(f"{t['policy']} vs {ref}: {diff:+.2f} ± {se:.2f} ({how}) -> {verdict}")
-    return "\n".join(dict.fromkeys(rows))  # a reference named twice prints once

@@ -29,6 +29,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from lanebus.common.bus.wire import Rollout, from_numpy
+from lanebus.common.config.seeds import train_seed
 from lanebus.common.envs.factory import action_mask, crashed
 
 __all__ = ["Actor", "EpisodeStats", "WeightsSource"]
@@ -158,7 +159,7 @@ class Actor:
         if request is None:
             return None
         self._score, self._score_k = request, 0
-        self._resume_seed = int(self.env.np_random.integers(2**31 - 1))
+        self._resume_seed = train_seed(int(self.env.np_random.integers(2**31 - 1)))
         return int(request.score_seed)
 
     def _send(self, terminated: bool, truncated: bool, crash: bool) -> None:

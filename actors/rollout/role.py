@@ -24,6 +24,7 @@ from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import check_weights
 from lanebus.common.config import RunConfig, auto_actor_count
 from lanebus.common.config.algorithms import algorithm, unroll
+from lanebus.common.config.seeds import actor_seed
 from lanebus.common.envs.factory import env_spec, make_env
 
 __all__ = ["run_actor", "RolloutActor", "CreditedActor", "LatestWeights", "CreditGate"]
@@ -202,7 +203,7 @@ class RolloutActor(CreditedActor):
 
     def setup(self) -> None:
         cfg, n_actors = self.cfg, auto_actor_count(self.cfg.actors)
-        seed = cfg.seed + 1000 * (self.ident + 1)
+        seed = actor_seed(cfg.seed, self.ident)
         self.env = make_env(cfg.env, seed=seed)
         obs_shape, n_actions = env_spec(self.env)
         self.policy = behaviour_policy(cfg, obs_shape, n_actions,

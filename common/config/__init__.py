@@ -6,6 +6,7 @@
     host        HostConfig: cores and roles on one host, how many actors a machine holds
     options     dataclass configs <-> TOML files and command-line flags, with their checks
     algorithms  the algorithm registry: --algo's choices, what each acts and versions by
+    seeds       the three seed sets: training, development (selection, defaults), test (reports)
 
     >>> cfg = RunConfig()
     >>> cfg.algo, cfg.env.id, cfg.dqn.hidden

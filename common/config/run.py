@@ -18,6 +18,7 @@ from lanebus.common.config.algorithms import ALGORITHMS, algo_help, algorithm
 from lanebus.common.config.env import EnvConfig
 from lanebus.common.config.learning import DQNConfig, OnPolicyConfig, PPOConfig, ReinforceConfig, SearchConfig
 from lanebus.common.config.options import ConfigError, check_ranges, option
+from lanebus.common.config.seeds import DEV_SEED, TEST_SEED
 
 __all__ = ["DEFAULT_ENDPOINT", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig", "CollectConfig", "RunConfig"]
 
@@ -56,15 +57,22 @@ class EvalConfig:
                                 "a crash ends its episode early and costs its seed many return points, so on few "
                                 "episodes one crash widens the standard error enough to hide a real lead; "
                                 "docs/evaluation.md)", at_least=1)
-    seed: int = option(10_000, "first evaluation seed; episode k uses seed+k", at_least=0)
+    seed: int = option(TEST_SEED, f"first evaluation seed; episode k uses seed+k ({TEST_SEED}: the test set, "
+                                  f"which reports and on which nothing is chosen; {DEV_SEED}: the development "
+                                  "set, checkpoint selection's and every default's; docs/evaluation.md)", at_least=0)
     select_every: int = option(1000, "the learner scores its greedy policy every this many updates and the "
                                      "checkpoint keeps the best-scoring weights (0: the checkpoint is the last "
                                      "weights; DQN updates about once per env step, REINFORCE and PPO once per "
                                      "batch, so they need a small value such as 4)", at_least=0)
-    select_episodes: int = option(5, "episodes per selection score (seeds 20000+k, apart from the final evaluation's)", at_least=1)
+    select_episodes: int = option(5, f"episodes per selection score (seeds {DEV_SEED}+k of the development set: played "
+                                           "greedily, never trained on, not counted in --steps)", at_least=1)
+    planner: bool = option(True, "lane switching: the lookahead planner plays too, the ceiling of the table (each "
+                                 "decision tries every action on copies of the true simulator, so an episode "
+                                 "costs about 40 of a rule's; its episodes are kept like every reference's, and "
+                                 "the default task's test seeds ship with lanebus); false leaves it out")
     select_by: str = option("auto", "who plays the selection episodes: 'learner' (inside its loop, as extra env "
-                            "steps), 'actors' (one actor at a time plays them greedily with the exact weights; "
-                            "DQN trains on them too and they count in --steps), 'auto': actors for DQN when a "
+                            "steps), 'actors' (one actor at a time plays them greedily with the exact weights "
+                            "between its own episodes), 'auto': actors for DQN when a "
                             "scoring's longest episodes are at most half the env steps between two scorings, "
                             "else learner; the last weights are always scored by the learner",
                             choices=("auto", "actors", "learner"))
@@ -142,7 +150,9 @@ class RunConfig:
                                        "start from (0: only at start and at the budget)", at_least=0)
     force_actors: bool = option(False, "start --actors processes even if that is more than this machine holds "
                                        "(4 per core, and ACTOR_MEMORY_MB of available memory each)")
-    seed: int = option(0, "base random seed; actor i uses seed + 1000*(i+1)", at_least=0)
+    seed: int = option(0, "the training seed: the learner's torch and sampling RNGs; actor i's env and policy "
+                          "RNG from seed + 1000*(i+1), mapped into the training seeds (>= 1000000, apart from "
+                          "the test and development sets)", at_least=0)
     out: str = option("runs", "folder that holds run folders")
     env: EnvConfig = option(EnvConfig(), "environment")
     dqn: DQNConfig = option(DQNConfig(), "DQN hyperparameters")

@@ -8,7 +8,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lanebus.actors.evaluation.evaluate import evaluate_run, format_eval
+from lanebus.actors.evaluation.evaluate import evaluate_run
+from lanebus.actors.evaluation.table import format_eval
 from lanebus.common.archive.mcap_file import check_magic, read_metadata
 from lanebus.common.archive.pieces import archive_pieces
 from lanebus.common.archive.run_folder import RunFolder
@@ -47,12 +48,12 @@ def run_learn(cfg: RunConfig, sources: list[str], quiet: bool = False) -> dict:
     folder = RunFolder.create(cfg.out, cfg.run)
     summary = {"run_dir": str(folder.root), "learner": learn_offline(cfg, sources, folder.root, progress=not quiet)}
     results = evaluate_run(cfg, folder.checkpoint, progress=not quiet)
-    summary.update(eval=[r.as_dict() for r in results], checkpoint=str(folder.checkpoint),
+    summary.update(eval=[r.as_dict() for r in results], eval_seed=cfg.eval.seed, checkpoint=str(folder.checkpoint),
                    archive=str(folder.archive))
     folder.summary.write_text(json.dumps(summary, indent=2))
     if not quiet:
         ln = summary["learner"]
-        print(format_eval(summary["eval"]))
+        print(format_eval(summary["eval"], cfg.eval.seed))
         print(f"offline {ln['offline/method']}: {ln['offline/updates']} updates on {ln['offline/transitions']} "
               f"archived transitions ({ln['offline/episodes']} episodes, behaviour return "
               f"{ln['offline/data_mean_return']:.2f}) in {ln['offline/seconds']:.0f} s; checkpoint: {folder.checkpoint}")

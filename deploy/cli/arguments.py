@@ -118,8 +118,10 @@ def eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", metavar="OUT.gif", help="also render one episode into an animated GIF "
                                                       "(highway-env's offscreen renderer)")
     p.add_argument("--video-policy", default="trained",
-                   choices=["trained", "expert", *RULES, "always-stay", "always-left", "always-right", "random"],
-                   help="which policy --video shows (default: trained)")
+                   choices=["trained", "expert", *RULES, "planner", "always-stay", "always-left", "always-right",
+                            "random"],
+                   help="which policy --video shows (default: trained; planner: the lookahead planner on copies of "
+                        "the true simulator, slow)")
     p.add_argument("--video-seed", type=int, default=None,
                    help="reset seed of the video's episode (default: the first evaluation seed)")
     p.add_argument("--no-table", action="store_true", help="with --video: skip the evaluation table")
@@ -147,9 +149,11 @@ def plot_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = ("Every run's curves go on the same axes, one colour per run, named by the run of its config\n"
                 "metadata. Env steps are the learner's learner/env_steps (all actors); wall time counts from\n"
-                "the run's first metrics message. Return panels get the expert's and the best constant\n"
-                "policy's evaluation returns as lines when the run folder has a summary.json.\n\n"
+                "the run's first metrics message. Return panels get evaluation returns as lines when the run\n"
+                "folder has a summary.json: the planner, the best rule, the expert, the best constant policy.\n"
+                "--band draws runs that differ only in their seed as one line, their mean, in a shaded band.\n\n"
                 "  lanebus plot runs/dqn-* runs/ppo-* -o curves.png\n"
+                "  lanebus plot --band runs/seeds-*/ -o learning.png\n"
                 "  lanebus plot runs/dqn-* --metric losses/q_values --metric actor/epsilon -o q.png\n"
                 "  lanebus plot runs/figures/dqn-20k-* --metric charts/mean_return --x steps -o return.png")
     p.add_argument("archives", nargs="+", metavar="ARCHIVE",
@@ -165,8 +169,14 @@ def plot_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--x", default="both", choices=X_AXES,
                    help="x axis of the panels: env steps, wall time, or both side by side (default: both)")
     p.add_argument("--title", default=None, help="a title above the figure")
+    p.add_argument("--band", action="store_true",
+                   help="group runs whose configs are the same but for seed (and run, out, bus, record) and "
+                        "draw each group as one line, the mean over its runs, with a shaded band: the 95%% "
+                        "percentile-bootstrap interval of that mean over runs, on a grid over the x range "
+                        "every run of the group covers; a run alone in its group draws as without --band")
     p.add_argument("--no-references", action="store_true",
-                   help="no evaluation reference lines (expert, best constant policy) on return panels")
+                   help="no evaluation reference lines (planner, best rule, expert, best constant policy) on "
+                        "return panels")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

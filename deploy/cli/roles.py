@@ -157,7 +157,8 @@ def run_learn(args: argparse.Namespace, cfg: RunConfig, host: HostConfig) -> Non
 
 
 def run_eval(args: argparse.Namespace, cfg: RunConfig, host: HostConfig) -> None:
-    from lanebus.actors.evaluation.evaluate import evaluate_run, format_eval
+    from lanebus.actors.evaluation.evaluate import evaluate_run
+    from lanebus.actors.evaluation.table import format_eval
 
     if args.video:
         from lanebus.actors.evaluation.evaluate import policy_by_name
@@ -170,4 +171,4 @@ def run_eval(args: argparse.Namespace, cfg: RunConfig, host: HostConfig) -> None
               f"{shown['return']:.2f}{', crashed' if shown['crashed'] else ''})", file=sys.stderr)
     if not (args.video and args.no_table):
         results = [r.as_dict() for r in evaluate_run(cfg, args.checkpoint, progress=True)]
-        print(json.dumps(results, indent=2) if args.json else format_eval(results))
+        print(json.dumps(results, indent=2) if args.json else format_eval(results, cfg.eval.seed))

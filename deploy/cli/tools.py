@@ -36,7 +36,7 @@ def run_plot(args: argparse.Namespace) -> int:
         if not Path(source).exists():
             raise FileNotFoundError(f"archive {str(source)!r} does not exist")
     fig = plot_archives(args.archives, args.out, metrics=args.metric, x=args.x, title=args.title,
-                        references=not args.no_references, progress=not args.quiet)
+                        references=not args.no_references, progress=not args.quiet, band=args.band)
     print(describe(fig, args.out))
     return 0
 

@@ -25,7 +25,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lanebus.actors.evaluation.evaluate import evaluate_run, format_eval
+from lanebus.actors.evaluation.evaluate import evaluate_run
+from lanebus.actors.evaluation.table import format_eval
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
 from lanebus.common.bus.credentials import EndpointInUse, RunCredentials

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lanebus.actors.evaluation.evaluate import format_eval
+from lanebus.actors.evaluation.table import format_eval
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys
 from lanebus.common.config import RunConfig
@@ -20,7 +20,7 @@ def run_summary(cfg: RunConfig, folder: RunFolder, train_s: float, learner: dict
     ``watch``: the launcher's ``_Watch`` (the other roles' last metrics, FINISHED messages ignored)."""
     collecting = bool(cfg.collect.policy)
     return {"run_dir": str(folder.root), "train_seconds": train_s, "learner": learner,
-            "eval": [r.as_dict() for r in results], "checkpoint": None if collecting else str(folder.checkpoint),
+            "eval": [r.as_dict() for r in results], "eval_seed": cfg.eval.seed, "checkpoint": None if collecting else str(folder.checkpoint),
             "collected": {"policy": cfg.collect.policy, "epsilon": cfg.collect.epsilon,
                           "env_steps": learner.get("learner/env_steps", 0),
                           "episodes": learner.get("learner/episodes", 0),
@@ -80,7 +80,7 @@ def format_summary(summary: dict) -> str:
     c = summary.get("collected")
     lines = ([f"collected {c['env_steps']:.0f} env steps ({c['episodes']:.0f} episodes) of {c['policy']!r} in "
               f"{summary['train_seconds']:.0f} s"] if c else
-             [format_eval(summary["eval"]),
+             [format_eval(summary["eval"], summary.get("eval_seed")),
               f"trained in {summary['train_seconds']:.0f} s; checkpoint: {summary['checkpoint']}"])
     if check.get("remote"):
         lines.append(f"archive: written by the recorder on another host ({check['messages']} messages and "

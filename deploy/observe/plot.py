@@ -16,8 +16,10 @@ every run on the same axes:
 Metrics messages (the learner's if it publishes the name, else every other publisher's of the run merged in
 time order, placed on the env-step axis at the learner's count of that moment). Env steps are the
 learner's ``learner/env_steps`` (all actors); wall time counts from the run's first metrics message. Where a
-run folder has a ``summary.json`` with an evaluation, return panels also get the expert's and the best
-constant policy's evaluation returns as horizontal lines.
+run folder has a ``summary.json`` with an evaluation, return panels also get evaluation returns as horizontal
+lines: the best rule (the expert or a rule of actors/evaluation/rules.py), the expert, the planner and the best
+constant policy. ``band=True`` (``--band``) draws runs that differ only in their seed as one mean line with
+a 95% bootstrap band (deploy/observe/bands.py).
 
     fig = plot_archives(["runs/dqn-20261214-120000", "runs/ppo-20261214-130000"], "curves.png")
     [line.get_label() for line in fig.axes[0].get_lines()]   # the runs, then the references
@@ -34,9 +36,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lanebus.actors.evaluation.rules import RULES
 from lanebus.common.archive.mcap_file import channel_counts, read_metadata
 from lanebus.common.archive.pieces import archive_pieces, read_archive
 from lanebus.common.bus import keys, wire
+from lanebus.deploy.observe.bands import draw_group, group_labels, group_runs
 
 __all__ = ["DEFAULT_PANELS", "X_AXES", "PlotError", "RunCurves", "describe", "load_run", "plot_archives", "run_labels"]
 
@@ -69,6 +73,7 @@ class RunCurves:
     source: str
     by_publisher: dict[str, list[tuple[int, dict[str, float]]]] = field(default_factory=dict)
     references: dict[str, float] = field(default_factory=dict)  # policy -> evaluation mean return
+    config: dict = field(default_factory=dict)  # the run's config (archive metadata, else config.json)
 
     @property
     def learner(self) -> list[tuple[int, dict[str, float]]]:
@@ -146,27 +151,28 @@ class RunCurves:
         return [p for p in out if math.isfinite(p[2])]
 
 
-def _run_name(source: str | Path, pieces) -> str | None:
-    for piece in pieces:
-        text = read_metadata(piece.path).get("config", {}).get("json")
-        if text:
-            try:
-                return str(json.loads(text).get("run") or "") or None
-            except ValueError:
-                return None
-    return None
+def _run_config(source: str | Path, pieces) -> dict:
+    """The config of the archive's metadata, else of the run folder's config.json; {} if neither reads."""
+    texts = [read_metadata(piece.path).get("config", {}).get("json") for piece in pieces]
+    where = Path(source) if Path(source).is_dir() else Path(source).parent
+    for text in [t for t in texts if t] + [where / "config.json"]:
+        try:
+            config = json.loads(text) if isinstance(text, str) else json.loads(text.read_text())
+            return config if isinstance(config, dict) else {}
+        except (OSError, ValueError):
+            continue
+    return {}
 
 
 def _references(source: str | Path) -> dict[str, float]:
-    """The expert's and the constant policies' evaluation returns from the run folder's summary.json."""
+    """Every evaluated policy's mean return (the references among them) from the run folder's summary.json."""
     where = Path(source)
     summary = (where if where.is_dir() else where.parent) / "summary.json"
     try:
         evaluated = json.loads(summary.read_text()).get("eval") or []
     except (OSError, ValueError, AttributeError):
         return {}
-    return {r["policy"]: float(r["mean_return"]) for r in evaluated if isinstance(r, dict)
-            and (r.get("policy") == "expert" or str(r.get("policy", "")).startswith("always-"))
+    return {str(r.get("policy")): float(r["mean_return"]) for r in evaluated if isinstance(r, dict)
             and isinstance(r.get("mean_return"), (int, float))}
 
 
@@ -175,13 +181,14 @@ def load_run(source: str | Path, progress: bool = False) -> RunCurves:
     pieces = [p for p in archive_pieces(source) if p.state != "missing"]
     if not pieces:
         raise FileNotFoundError(f"{str(source)!r}: every piece of its archive is missing")
-    name = _run_name(source, pieces)
+    config = _run_config(source, pieces)
+    name = str(config.get("run") or "") or None
     counts = [channel_counts(p.path) for p in pieces]
     topics = total = None
     if all(c is not None for c in counts):  # finished pieces: read only the metrics channels
         topics = {t for c in counts for t in c if _is_metrics(t, name)}
         total = sum(n for c in counts for t, n in c.items() if t in topics)
-    run = RunCurves(name or "", str(source), references=_references(source))
+    run = RunCurves(name or "", str(source), references=_references(source), config=config)
     seen_runs: set[str] = set()
     with tqdm(total=total, unit="msg", desc=f"read {name or Path(source).name}", disable=not progress,
               dynamic_ncols=True, leave=False) as bar:
@@ -236,10 +243,11 @@ def _labels(runs: list[RunCurves]) -> list[str]:
 
 def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, metrics: Sequence[str] = (),
                   x: str = "both", title: str | None = None, references: bool = True,
-                  progress: bool = False):
+                  progress: bool = False, band: bool = False):
     """Draw the curves of every run in ``sources`` (see the module docstring) and save them to ``out`` (PNG,
-    or any format matplotlib writes, by its suffix); returns the matplotlib Figure. PlotError for an unknown
-    metric or when there is nothing to draw."""
+    or any format matplotlib writes, by its suffix); returns the matplotlib Figure. ``band``: runs that differ
+    only in their seed as one mean line and its 95% bootstrap band. PlotError for an unknown metric or when
+    there is nothing to draw."""
     panels = _panels(metrics, x)
     runs = [load_run(s, progress=progress) for s in sources]
     if not runs:
@@ -247,14 +255,16 @@ def plot_archives(sources: Sequence[str | Path], out: str | Path | None = None, 
     _check_metrics(runs, metrics)
     minutes = max(r.duration_s for r in runs) > 1200
     fig, rows, cols = _figure(len(panels))
-    labels, colors = _labels(runs), [f"C{i % 10}" for i in range(len(runs))]
+    groups = group_runs(runs) if band else [[r] for r in runs]
+    labels = group_labels(groups) if band else _labels(runs)
+    colors = [f"C{i % 10}" for i in range(len(groups))]
     drawn = 0
     for k, panel in enumerate(panels):
         ax = fig.add_subplot(rows, cols, k + 1)
         if panel is None:
             ax.set_visible(False)
             continue
-        drawn += _draw_panel(ax, panel, runs, labels, colors, minutes, references, titled=len(panels) > 1)
+        drawn += _draw_panel(ax, panel, groups, labels, colors, minutes, references, titled=len(panels) > 1)
     if not drawn:
         raise _nothing_to_plot(sources, runs)
     _lay_out(fig, len(panels), title)
@@ -276,24 +286,23 @@ def _figure(n_panels: int):
     return fig, rows, cols
 
 
-def _draw_panel(ax, panel: tuple[str, str], runs: list[RunCurves], labels: list[str], colors: list[str],
+def _curve(run: RunCurves, metric: str, axis: str, minutes: bool) -> tuple[list[float], list[float]]:
+    pts = run.points(metric)
+    if axis == "steps":
+        pts = [p for p in pts if math.isfinite(p[1])]
+        return [p[1] for p in pts], [p[2] for p in pts]
+    return [(p[0] - run.t0_ns) / (60e9 if minutes else 1e9) for p in pts], [p[2] for p in pts]
+
+
+def _draw_panel(ax, panel: tuple[str, str], groups: list[list[RunCurves]], labels: list[str], colors: list[str],
                 minutes: bool, references: bool, titled: bool) -> int:
-    """One metric against one axis for every run (and the reference lines on a return panel); returns how
-    many runs had points to draw."""
+    """One metric against one axis for every group of runs (a run, or a mean and its band), and the reference
+    lines on a return panel; returns how many groups had points to draw."""
     metric, axis = panel
-    drawn = 0
-    for run, label, color in zip(runs, labels, colors):
-        pts = run.points(metric)
-        if axis == "steps":
-            pts = [p for p in pts if math.isfinite(p[1])]
-            xs = [p[1] for p in pts]
-        else:
-            xs = [(p[0] - run.t0_ns) / (60e9 if minutes else 1e9) for p in pts]
-        if pts:
-            ax.plot(xs, [p[2] for p in pts], label=label, color=color, linewidth=1.4)
-            drawn += 1
+    drawn = sum(draw_group(ax, [_curve(r, metric, axis, minutes) for r in group], label, color)
+                for group, label, color in zip(groups, labels, colors))
     if references and metric == RETURN:
-        _reference_lines(ax, runs)
+        _reference_lines(ax, [r for group in groups for r in group])
     ax.set_xlabel("env steps (all actors)" if axis == "steps" else
                   f"wall time ({'min' if minutes else 's'} since the run's first metrics)")
     ax.set_ylabel(LABELS.get(metric, metric))
@@ -321,7 +330,7 @@ def _lay_out(fig, n_panels: int, title: str | None) -> None:
         fig.tight_layout()
     else:  # a grid: one legend for every panel, above them
         handles, names = _legend_entries(fig)
-        ncol = min(len(names), 5)
+        ncol = max(1, min(len(names), 5, 180 // (max(map(len, names)) + 6)))  # rows that fit 13 in
         height = fig.get_figheight()
         top = 1 - (0.08 + 0.22 * math.ceil(len(names) / ncol) + (0.3 if title else 0)) / height
         fig.legend(handles, names, loc="upper center", ncol=ncol, fontsize=9, frameon=False,
@@ -344,19 +353,24 @@ def _legend_entries(fig) -> tuple[list, list[str]]:
 
 
 def _reference_lines(ax, runs: list[RunCurves]) -> None:
+    """The planner, the best rule (of the expert and RULES), the expert, the best constant and always-stay: the
+    first run's evaluation of each (runs of one task play the same seeds)."""
     refs: dict[str, float] = {}
     for run in runs:
         for policy, value in run.references.items():
             refs.setdefault(policy, value)
-    best = max((k for k in refs if k.startswith("always-")), key=refs.get, default=None)
-    lines = [("expert", "expert", "--")]
-    if best:
-        lines.append((best, f"{best}, the best constant", ":"))
-    if "always-stay" in refs and best != "always-stay":
-        lines.append(("always-stay", "always-stay", "-."))
-    for policy, label, style in lines:
-        if policy in refs:
-            ax.axhline(refs[policy], color="k", linestyle=style, linewidth=1,
+    rule = max((k for k in refs if k in RULES), key=refs.get, default=None)
+    if rule is not None and refs.get("expert", -math.inf) >= refs[rule]:
+        rule = "expert"
+    constant = max((k for k in refs if k.startswith("always-")), key=refs.get, default=None)
+    lines = [("planner", "planner", "-", "0.25"), (rule, f"best rule: {rule}", (0, (6, 2, 1, 2)), "0.35"),
+             ("expert", "expert", "--", "k"), (constant, f"{constant}, the best constant", ":", "k"),
+             ("always-stay", "always-stay", "-.", "k")]
+    shown = set()
+    for policy, label, style, color in lines:
+        if policy in refs and policy not in shown:
+            shown.add(policy)
+            ax.axhline(refs[policy], color=color, linestyle=style, linewidth=1,
                        label=f"{label} (eval {refs[policy]:.2f})", gid=REFERENCE_GID)
 
 

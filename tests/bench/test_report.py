@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.helpers import load_bench
+
 ROOT = Path(__file__).resolve().parents[2]
 SECTIONS = ("## Learning", "## Speed", "## What a default run prints", "## Test suite")
 # the stages this test runs for real: the default run and its pictures, one in-process bench, one bench of processes
@@ -21,12 +23,7 @@ ONLY = ("default-run", "curves", "driving", "env-speed", "ingest")
 
 
 def _report(monkeypatch):
-    """bench/report.py as a module (bench/ is no package), registered for its dataclasses while the test runs."""
-    spec = importlib.util.spec_from_file_location("bench_report", ROOT / "bench" / "report.py")
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, spec.name, module)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("report", monkeypatch)
 
 
 def _rows(page: str, section: str) -> list[list[str]]:

@@ -40,7 +40,7 @@ def test_actors_play_the_selection_episodes_and_their_scores_are_the_learners(tm
     closed = learner["select/closed_by_learner"]
     assert learner["select/scores"] == learner["select/requested"] + 1 and closed <= 1
 
-    weights, requests, episodes = {}, {}, defaultdict(dict)
+    weights, requests, episodes, steps = {}, {}, defaultdict(dict), {True: 0, False: 0}
     for m in read_messages(run_dir / "archive.mcap"):
         if m.type_name == "Weights":
             w = wire.decode("Weights", m.data)
@@ -49,12 +49,16 @@ def test_actors_play_the_selection_episodes_and_their_scores_are_the_learners(tm
                 requests[w.version] = w
         elif m.type_name == "Rollout":
             r = wire.decode("Rollout", m.data)
+            steps[bool(r.score_episode)] += len(wire.to_numpy(r.actions))
             if r.score_episode:
                 assert r.policy_version in requests and r.actor_id == requests[r.policy_version].score_actor
                 assert (wire.to_numpy(r.log_probs) == 0.0).all()  # greedy: log 1
                 if r.terminated or r.truncated:
                     episodes[r.policy_version][r.score_episode - 1] = r.episode_return
     assert len(requests) == learner["select/requested"]
+    # selection episodes are archived, but never trained on nor counted in the budget
+    assert steps[True] == learner["select/env_steps"] > 0
+    assert steps[False] == learner["learner/env_steps"] == learner["replay/size"], (steps, learner)
     assert {requests[v].score_actor for v in requests} == {0, 1}  # the actors take turns
     played = {v: eps for v, eps in episodes.items() if len(eps) == EPISODES}
     assert len(played) >= learner["select/requested"] - closed

@@ -9,10 +9,10 @@ from lanebus.actors.evaluation.evaluate import (
     EvalResult,
     compare,
     evaluate_run,
-    format_eval,
     paired,
     summarize,
 )
+from lanebus.actors.evaluation.table import format_eval
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import from_dict
 

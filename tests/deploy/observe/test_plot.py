@@ -139,3 +139,123 @@ def test_run_name_without_config_metadata_comes_from_the_keys(tmp_path):
     write_run(path, "keyed", n=5, config=False)
     run = load_run(path)
     assert run.name == "keyed" and len(run.learner) == 5 and len(run.by_publisher["actor/0"]) == 5
+
+
+def write_seed_run(folder, run: str, seed: int, scale: float, n: int = 40, gamma: float = 0.99,
+                   offset: float = 0.0, summary: list | None = None) -> None:
+    """A run folder: an archive whose config metadata differs from its siblings' in ``seed`` (and ``run``,
+    ``out``), the learner's return ``scale * i + offset`` at env steps 100 i, and a summary.json if given."""
+    folder.mkdir()
+    config = {"run": run, "seed": seed, "out": str(folder.parent), "algo": "dqn", "dqn": {"gamma": gamma}}
+    with ArchiveWriter(folder / ARCHIVE_NAME, metadata={"config": {"json": json.dumps(config)}}) as w:
+        for i in range(n):
+            t = T0 + i * 1_000_000_000
+            values = {"learner/env_steps": 100.0 * i, "charts/mean_return": scale * i + offset}
+            w.add(keys.metrics(run, "learner", 0),
+                  wire.encode(wire.Metrics(role="learner", id=0, wall_time=t / 1e9, values=values)), t)
+    if summary is not None:
+        (folder / "summary.json").write_text(json.dumps({"eval": summary}))
+
+
+EVAL = [{"policy": "dqn (greedy)", "mean_return": 30.0}, {"policy": "always-stay", "mean_return": 27.0},
+        {"policy": "always-left", "mean_return": 25.0}, {"policy": "expert", "mean_return": 31.0},
+        {"policy": "farthest-gap", "mean_return": 29.0}, {"policy": "guard-decides", "mean_return": 33.5},
+        {"policy": "planner", "mean_return": 38.25}, {"policy": "random", "mean_return": 12.0}]
+
+
+@pytest.fixture
+def seeds(tmp_path):
+    """Three runs of one config (seeds 0, 1, 2; returns 1.0 i, 0.5 i + 4, 2.0 i - 3, the third 10 steps
+    shorter) and one of another (gamma 0.9)."""
+    folders = [tmp_path / f"seeds-{s}" for s in range(3)] + [tmp_path / "gamma-0"]
+    write_seed_run(folders[0], "seeds-0", 0, 1.0, summary=EVAL)
+    write_seed_run(folders[1], "seeds-1", 1, 0.5, offset=4.0, summary=EVAL)
+    write_seed_run(folders[2], "seeds-2", 2, 2.0, offset=-3.0, n=30, summary=EVAL)
+    write_seed_run(folders[3], "gamma-0", 0, 0.25, gamma=0.9)
+    return folders
+
+
+def _runs_at(xs, scales_offsets):
+    return [[a * (x / 100.0) + b for x in xs] for a, b in scales_offsets]
+
+
+def test_runs_that_differ_only_in_seed_are_one_mean_line_in_its_band(seeds, tmp_path):
+    out = tmp_path / "band.png"
+    fig = plot_archives(seeds, out, metrics=["charts/mean_return"], x="steps", band=True)
+    (ax,) = fig.axes
+    mean, other = [line for line in ax.get_lines() if line.get_gid() != "lanebus-reference"]
+    assert mean.get_label() == "seeds (3 runs, mean, 95% bootstrap CI)"
+    assert other.get_label() == "gamma-0"  # a different config: its own group, drawn as its run
+    assert list(other.get_ydata()) == [0.25 * i for i in range(40)]
+    xs = list(mean.get_xdata())
+    assert xs[0] == 0.0 and xs[-1] == pytest.approx(2900.0)  # only where all three have points
+    runs = _runs_at(xs, [(1.0, 0.0), (0.5, 4.0), (2.0, -3.0)])
+    assert list(mean.get_ydata()) == pytest.approx([sum(ys) / 3 for ys in zip(*runs)])
+    (band,) = ax.collections
+    vx, vy = band.get_paths()[0].vertices.T
+    at = _runs_at(vx, [(1.0, 0.0), (0.5, 4.0), (2.0, -3.0)])
+    low, high = [min(v) for v in zip(*at)], [max(v) for v in zip(*at)]
+    assert all(lo - 1e-9 <= y <= hi + 1e-9 for y, lo, hi in zip(vy, low, high))
+    end = [y for x, y in zip(vx, vy) if x == pytest.approx(2900.0)]
+    assert max(end) - min(end) > 10  # a band, not a line: at 2900 steps the runs are at 18.5, 29 and 55
+    start = [y for x, y in zip(vx, vy) if x == 0.0]
+    assert max(start) - min(start) < max(end) - min(end)  # and it widens as they spread apart
+    assert run_labels(fig) == ["seeds (3 runs, mean, 95% bootstrap CI)", "gamma-0"]
+    assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_without_band_every_seed_is_its_own_line(seeds, tmp_path):
+    fig = plot_archives(seeds, None, metrics=["charts/mean_return"], x="time", references=False)
+    assert [line.get_label() for line in fig.axes[0].get_lines()] == ["seeds-0", "seeds-1", "seeds-2", "gamma-0"]
+    assert not fig.axes[0].collections
+
+
+def test_the_band_is_drawn_against_wall_time_too_and_from_the_cli(seeds, tmp_path):
+    out = tmp_path / "cli.png"
+    assert main(["plot", "--band", *map(str, seeds[:3]), "-o", str(out), "--quiet"]) == 0
+    fig = plot_archives(seeds[:3], None, band=True)
+    return_axes = [ax for ax in fig.axes if ax.get_title().startswith("mean return")]
+    assert len(return_axes) == 2
+    for ax in return_axes:
+        assert len(ax.collections) == 1
+        (mean,) = [line for line in ax.get_lines() if line.get_gid() != "lanebus-reference"]
+        assert mean.get_ydata()[-1] == pytest.approx((29 + (0.5 * 29 + 4) + (2 * 29 - 3)) / 3)
+    assert out.is_file()
+
+
+def test_runs_named_alike_with_different_configs_are_told_apart_by_their_difference(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    write_seed_run(a, "exp", 0, 1.0)
+    write_seed_run(b, "exp", 0, 0.5, gamma=0.9)
+    fig = plot_archives([a, b], None, metrics=["charts/mean_return"], x="steps", band=True)
+    assert [line.get_label() for line in fig.axes[0].get_lines()] == ["dqn.gamma=0.99", "dqn.gamma=0.9"]
+
+
+def test_reference_lines_are_the_planner_the_best_rule_the_expert_and_the_best_constant(seeds, tmp_path):
+    fig = plot_archives(seeds[:3], None, metrics=["charts/mean_return"], x="steps", band=True)
+    refs = {line.get_label(): line.get_ydata()[0] for line in fig.axes[0].get_lines()
+            if line.get_gid() == "lanebus-reference"}
+    assert refs == {"planner (eval 38.25)": 38.25, "best rule: guard-decides (eval 33.50)": 33.5,
+                    "expert (eval 31.00)": 31.0, "always-stay, the best constant (eval 27.00)": 27.0}
+
+
+def test_an_expert_that_beats_every_rule_is_the_best_rule_once(tmp_path):
+    folder = tmp_path / "one"
+    write_seed_run(folder, "one", 0, 1.0, summary=[{"policy": "expert", "mean_return": 31.0},
+                                                    {"policy": "farthest-gap", "mean_return": 29.0},
+                                                    {"policy": "always-right", "mean_return": 20.0}])
+    fig = plot_archives([folder], None, metrics=["charts/mean_return"], x="steps")
+    assert [line.get_label() for line in fig.axes[0].get_lines()] == [
+        "one", "best rule: expert (eval 31.00)", "always-right, the best constant (eval 20.00)"]
+
+
+def test_without_config_metadata_the_run_folders_config_json_groups_the_runs(tmp_path):
+    folders = [tmp_path / f"bare-{s}" for s in range(2)]
+    for s, folder in enumerate(folders):
+        folder.mkdir()
+        write_run(folder / ARCHIVE_NAME, "bare", n=20, scale=1.0 + s, config=False)
+        (folder / "config.json").write_text(json.dumps({"run": "bare", "seed": s, "algo": "dqn"}))
+    fig = plot_archives(folders, None, metrics=["charts/mean_return"], x="steps", band=True)
+    (mean,) = fig.axes[0].get_lines()
+    assert mean.get_label() == "bare (2 runs, mean, 95% bootstrap CI)"
+    assert mean.get_ydata()[-1] == pytest.approx(1.5 * 19)
