@@ -22,7 +22,7 @@ def test_lane_switch_train_smoke_run(tmp_path, endpoint):
     assert summary["learner"]["learner/env_steps"] >= 60 and summary["learner"]["learner/updates"] > 0
     names = [r["policy"] for r in summary["eval"]]
     assert names == ["dqn (greedy)", "random", "always-left", "always-stay", "always-right", "expert", "farthest-gap",
-                     "guard-decides"]
+                     "guard-decides", "planner"]
     assert all(0.0 <= r["crash_rate"] <= 1.0 and r["episodes"] == 2 for r in summary["eval"])
     assert (run_dir / "checkpoint.safetensors").is_file() and (run_dir / "config.json").is_file()
 
