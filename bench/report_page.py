@@ -18,6 +18,8 @@ SIZE_NOTES = {"full": "full size: every benchmark's documented defaults and the 
                       "mean nothing"}
 PICTURES = (("curves", "The default run's learning curves (`lanebus plot`): return and crash rate of "
                        "the behaviour policy, loss, env steps/s, policy lag"),
+            ("band", "The default run's return over training seeds (`lanebus plot --band`): the mean of the "
+                     "runs in its 95% bootstrap band, the best rule, the expert and the planner as lines"),
             ("driving", "Its greedy policy driving (`lanebus eval --video`), frames from the start "
                         "to the end of the first evaluation seed's episode"))
 
@@ -98,11 +100,14 @@ def render(stages: list[Stage], ctx: dict, head: dict, out: Path) -> str:
         "## Learning",
         "",
         "The default `lanebus train` (DQN on lanebus/LaneSwitch-v0, the lane-change guard on, checkpoint selection "
-        "on) and its greedy policy beside the references on the same evaluation seeds (mean ± standard error; "
-        "the differences are paired, seed by seed); CartPole DQN as the fast sanity line; last, whether the "
-        "references shipped for the default task hold for today's code.",
+        "on) and its greedy policy beside the references on the same test seeds (mean ± standard error; "
+        "the differences are paired, seed by seed), the planner on copies of the simulator as the ceiling; the "
+        "default run over training seeds (bench/learning.py); CartPole DQN as the fast sanity line; the room "
+        "each candidate task leaves between the planner and the best rule, on development seeds "
+        "(bench/task_room.py); last, whether the references shipped for the default task hold for today's code.",
         "",
-        *_table(by["default-run"].rows + by["cartpole"].rows + by["references"].rows),
+        *_table(by["default-run"].rows + by["seeds"].rows + by["cartpole"].rows + by["task-room"].rows
+                + by["references"].rows),
         "",
         *_pictures(by, ctx, out),
         "## Speed", "", *_table([r for k in SECTIONS["speed"] for r in by[k].rows]), "",

@@ -62,7 +62,7 @@ def parse_default_run(res: Result, ctx: dict) -> list[Row]:
                             f"{r['mean_speed']:.2f} m/s", "— (reference)", "—", cmd))
     part, rule = share(greedy, summary["eval"]), best_rule(summary["eval"])
     if part is not None and rule is not None:
-        rows.append(Row(f"{greedy_name}, its share of the way from the best constant policy to the planner",
+        rows.append(Row(f"share of the way from the best constant policy to the planner: {greedy_name}",
                         f"{part:.0%} (the best rule's, {rule['policy']}: {share(rule, summary['eval']):.0%})",
                         "above the best rule's", yes(greedy["mean_return"] > rule["mean_return"]), cmd))
     a, b = EvalResult(**greedy), EvalResult(**stay)
@@ -113,6 +113,38 @@ def parse_task_room(res: Result, ctx: dict) -> list[Row]:
                         "≥ +1.5 (a default task with room to learn)" if default else "—",
                         yes(rm["difference"] >= 1.5) if default else "—", ctx["shown"]["task-room"]))
     return rows
+
+
+def parse_seeds(res: Result, ctx: dict) -> list[Row]:
+    path = ctx["work"] / "learning" / "learning.json"
+    if not path.is_file():
+        raise StageError(f"bench/learning.py wrote no {path}")
+    rep, cmd = json.loads(path.read_text()), ctx["shown"]["seeds"]
+    trained = rep["policies"][0]
+    seeds = f"{len(rep['seeds'])} training seeds {rep['seeds'][0]}–{rep['seeds'][-1]}"
+    share = f"; share {trained['share']:.0%}" if trained.get("share") is not None else ""
+    rows = [Row(f"{trained['policy']} over {seeds}: mean of the runs' mean returns, 95% bootstrap CI "
+                f"({rep['episodes']} test seeds each)",
+                f"{trained['mean_return']:.2f} [{trained['ci'][0]:.2f}, {trained['ci'][1]:.2f}]; IQM "
+                f"{trained['iqm']:.2f} [{trained['iqm_ci'][0]:.2f}, {trained['iqm_ci'][1]:.2f}]; crash rate "
+                f"{trained['crash_rate']:.1%}{share}", "—", "—", cmd)]
+    against = rep.get("against_best_rule")
+    if against:
+        n = len(against["per_seed"])
+        rows.append(Row(f"seeds whose {trained['policy']} beats the best rule ({against['best_rule']}, "
+                        f"{against['best_rule_return']:.2f}) by > 2 paired s.e.",
+                        f"{against['beats']} of {n}; mean difference {against['mean_difference']:+.2f} "
+                        f"[{against['ci'][0]:+.2f}, {against['ci'][1]:+.2f}]",
+                        "at least 4 of 5", yes(against["beats"] >= 0.8 * n), cmd))
+    return rows
+
+
+def parse_band(res: Result, ctx: dict) -> list[Row]:
+    path = ctx["figures"] / "results_band.png"
+    if not path.is_file() or path.stat().st_size == 0:
+        raise StageError(f"lanebus plot --band wrote no {path}")
+    ctx["images"]["band"] = path
+    return []
 
 
 def parse_cartpole(res: Result, ctx: dict) -> list[Row]:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from report_core import NO_SUITE, ROOT, SB3_MISSING, Stage, StageError
 from report_parse import (
+    parse_band,
     parse_broadcast,
     parse_cartpole,
     parse_curves,
@@ -21,6 +22,7 @@ from report_parse import (
     parse_pytest,
     parse_references,
     parse_sb3,
+    parse_seeds,
     parse_task_room,
     parse_updates,
 )
@@ -29,6 +31,8 @@ BUDGETS = {  # flags added to each command at each size; full: every bench's doc
     "references": {"full": [], "quick": ["--check"], "tiny": ["--check"]},
     "task-room": {"full": [], "quick": ["--only", "default", "guard-off", "cost-0.1", "--seeds", "4"],
                   "tiny": ["--only", "default", "--seeds", "1", "--horizon", "1"]},
+    "seeds": {"full": ["--seeds", "0-4"], "quick": ["--seeds", "0-2", "--", "--steps", "4000", "--eval.episodes", "10"],
+              "tiny": ["--seeds", "0-1", "--", "--steps", "300", "--eval.episodes", "2", "--eval.select-every", "0"]},
     "default-run": {"full": [], "quick": ["--steps", "4000", "--eval.episodes", "10"],
                     "tiny": ["--steps", "400", "--eval.episodes", "2", "--eval.select-episodes", "1"]},
     "cartpole": {"full": [], "quick": ["--steps", "15000", "--eval.episodes", "10"],
@@ -47,7 +51,7 @@ BUDGETS = {  # flags added to each command at each size; full: every bench's doc
             "tiny": ["--steps", "1000", "--episodes", "2"]},
 }
 TIMEOUTS = {"full": 3600.0, "quick": 900.0, "tiny": 300.0}
-SECTIONS = {"learning": ("references", "task-room", "default-run", "cartpole", "curves", "driving"),
+SECTIONS = {"learning": ("references", "task-room", "default-run", "seeds", "cartpole", "curves", "band", "driving"),
             "speed": ("env-speed", "updates", "ingest", "actor-efficiency", "broadcast", "sb3"),
             "suite": ("suite-quick", "suite-all")}
 
@@ -69,7 +73,9 @@ def _shown(b: dict) -> dict:
         "task-room": shlex.join(["python", "bench/task_room.py", *b["task-room"]]),
         "default-run": shlex.join(["lanebus", "train", *b["default-run"]]),
         "cartpole": shlex.join(["lanebus", "train", "--config", "deploy/configs/cartpole_dqn.toml", *b["cartpole"]]),
+        "seeds": shlex.join(["python", "bench/learning.py", "--name", "default", *b["seeds"]]),
         "curves": "lanebus plot RUN_DIR -o docs/figures/results_curves.png",
+        "band": "lanebus plot --band --x steps LEARNING_DIR/default-s*/ -o docs/figures/results_band.png",
         "driving": "lanebus eval RUN_DIR/checkpoint.safetensors --video driving.gif --no-table",
         "env-speed": shlex.join(["python", "bench/env_speed.py", *b["env-speed"]]),
         "updates": shlex.join(["python", "bench/learner_throughput.py", "--part", "updates", *b["updates"]]),
@@ -100,6 +106,10 @@ DEFAULT_ROWS = [("dqn (greedy), greedy return", "beats always-stay (rows below)"
                 ("training time; the whole command", "—")]
 
 
+SEEDS_ROWS = [("dqn (greedy) over training seeds: mean of the runs' mean returns, 95% bootstrap CI", "—"),
+              ("seeds whose dqn (greedy) beats the best rule by > 2 paired s.e.", "at least 4 of 5")]
+
+
 def _learning_stages(b: dict, shown: dict, work: Path, figures: Path, t: float) -> list[Stage]:
     """The shipped references, the default run, CartPole, and the default run's two pictures."""
     py = sys.executable
@@ -116,6 +126,9 @@ def _learning_stages(b: dict, shown: dict, work: Path, figures: Path, t: float) 
         Stage("default-run", "learning", "the default run (lanebus train)", shown["default-run"], DEFAULT_ROWS,
               lambda c: [*cli, "train", "--run", "report-default", "--out", str(runs), *b["default-run"]],
               parse_default_run, timeout=t * 2),
+        Stage("seeds", "learning", "the default run over training seeds (bench/learning.py)", shown["seeds"],
+              SEEDS_ROWS, lambda c: [py, "bench/learning.py", "--name", "default", "--out", str(work / "learning"),
+                                     *b["seeds"]], parse_seeds, timeout=t * 5),
         Stage("cartpole", "learning", "CartPole DQN (lanebus train --config deploy/configs/cartpole_dqn.toml)",
               shown["cartpole"], [("CartPole-v1 DQN, greedy return", "≥ 400 (the learning test; 500 is the cap)")],
               lambda c: [*cli, "train", "--config", str(ROOT / "deploy/configs/cartpole_dqn.toml"), "--run",
@@ -124,6 +137,11 @@ def _learning_stages(b: dict, shown: dict, work: Path, figures: Path, t: float) 
               [("the default run's learning curves", "—")],
               lambda c: [*cli, "plot", str(_need_run(c)), "-o", str(figures / "results_curves.png"), "--quiet"],
               parse_curves, timeout=600, netns=False),
+        Stage("band", "pictures", "return over training seeds (lanebus plot --band)", shown["band"],
+              [("the default run's return over training seeds, in its band", "—")],
+              lambda c: [*cli, "plot", "--band", "--x", "steps", "--metric", "charts/mean_return",
+                         *map(str, sorted((work / "learning").glob("default-s*"))), "-o",
+                         str(figures / "results_band.png"), "--quiet"], parse_band, timeout=600, netns=False),
         Stage("driving", "pictures", "frames of the greedy policy driving (lanebus eval --video)", shown["driving"],
               [("frames of the default run's greedy policy driving", "—")],
               lambda c: [*cli, "eval", str(_need_run(c) / "checkpoint.safetensors"), "--video",

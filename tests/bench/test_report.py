@@ -19,7 +19,7 @@ from tests.helpers import load_bench
 ROOT = Path(__file__).resolve().parents[2]
 SECTIONS = ("## Learning", "## Speed", "## What a default run prints", "## Test suite")
 # the stages this test runs for real: the default run and its pictures, one in-process bench, one bench of processes
-ONLY = ("default-run", "curves", "driving", "env-speed", "ingest")
+ONLY = ("task-room", "default-run", "seeds", "curves", "band", "driving", "env-speed", "ingest")
 
 
 def _report(monkeypatch):
@@ -72,6 +72,13 @@ def test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason(tmp_
     difference = r"[-+]\d+\.\d\d ± \d+\.\d\d"
     assert len(paired) == 3 and all(re.match(difference + r" \((beats|ties|below)\)", r[1]) for r in paired)
     assert by_what["CartPole-v1 DQN"][1].startswith("not measured in this report (`--only")  # left out here
+    # the planner among the references, the room on the default task, the runs over training seeds
+    assert re.match(r"-?\d+\.\d\d ± \d+\.\d\d;", by_what["planner"][1]), by_what["planner"]
+    assert re.match(r"-?\d+% \(the best rule's", next(r for r in learning if r[0].startswith("share of the way"))[1])
+    (room,) = [r for r in learning if r[0].startswith("room on task default")]
+    assert re.match(difference + r" \(planner ", room[1]) and room[2].startswith("≥ +1.5")
+    over = next(r for r in learning if "over 2 training seeds 0–1" in r[0])
+    assert re.match(r"-?\d+\.\d\d \[-?\d+\.\d\d, -?\d+\.\d\d\]; IQM", over[1]), over
     # the speed rows this test ran: figures from the benches' own output
     fast = next(r for r in ran if r[0].startswith("fast ÷ stock"))
     assert re.match(r"\d+\.\d\d× \(", fast[1]) and fast[4] == "`python bench/env_speed.py --repeats 1 --episodes 1`"
@@ -85,7 +92,7 @@ def test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason(tmp_
     printed = page.split("## What a default run prints", 1)[1].split("```text\n", 1)[1].split("\n```", 1)[0]
     assert printed.startswith("lanebus: run 'report-default'") and "evaluation over 2 fixed seeds" in printed
     assert re.search(r"dqn \(greedy\) vs always-stay: " + difference + r" \(paired s.e., seed by seed\)", printed)
-    for name in ("results_curves.png", "results_driving.png"):
+    for name in ("results_curves.png", "results_band.png", "results_driving.png"):
         assert f"](figures/{name})" in page
         assert (out.parent / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
