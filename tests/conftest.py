@@ -89,6 +89,7 @@ SLOW = (  # longest first: tests go to the workers one at a time in this order (
     "tests/deploy/launch/test_sigint.py",
     "tests/learner/policy_gradient/test_staleness.py",
     "tests/actors/evaluation/test_reference_store.py::test_the_shipped_planner_replays_to_the_same_return",
+    "tests/deploy/api/test_python_api.py::test_train_returns_the_runs_result_and_its_paths",
 )
 
 _TRAINING_VERBS = {"train", "learner", "actor", "collect", "learn"}

@@ -150,8 +150,9 @@ def test_docker_and_kubectl_lines_name_files_that_exist_and_verbs_that_parse(pag
 # ---- Slow tier: the pages' commands, run ----------------------------------------------------------------------
 # Small sizes, appended after the doc's own flags (the last of a flag wins), and every endpoint this test's own
 # loopback port. Each ```bash block is one recipe: what a reader leaves running in another terminal (a router, a
-# recorder or actor started by hand, a coordinator without local actors, the Foxglove bridge) runs in the background
-# until the block's last command is done (a coordinator's run until its budget), and is then stopped (Ctrl-C).
+# recorder or actor started by hand, a coordinator without local actors, the Foxglove bridge, a live
+# `lanebus tensorboard`) runs in the background until the block's last command is done (a coordinator's run until
+# its budget), and is then stopped (Ctrl-C).
 _PRELUDE = r"""
 set -euo pipefail
 EP="tcp/127.0.0.1:$LANEBUS_TEST_PORT"
@@ -182,6 +183,10 @@ lanebus() {
               _bg command lanebus "$@" --port 0 $(_connect "$@"); sleep 3 ;;
     monitor) [[ -n "${WATCHED:-}" && -z "${LOOKED:-}" ]] && { sleep 6; LOOKED=1; }
              command lanebus "$@" --once 2 $(_connect "$@") ;;
+    tensorboard) if _has --run "$@"; then  # live: like the bridge, up until the block ends (Ctrl-C)
+                   [[ -n "${WATCHED:-}" && -z "${LOOKED:-}" ]] && { sleep 6; LOOKED=1; }
+                   _bg command lanebus "$@" $(_connect "$@"); sleep 3
+                 else command lanebus "$@"; fi ;;
     replay) command lanebus "$@" $(_connect "$@") ;;
     *) command lanebus "$@" ;;
   esac
@@ -237,7 +242,7 @@ def _script(page: Path) -> str:
             lines += [f"echo '>>> {page.name}:{number}' >&2", "command python - <<'PYTHON_BLOCK'", *body, "PYTHON_BLOCK"]
             continue
         # a run in a block that also watches it plays "terminal 1": it goes on while the monitor looks at it
-        watched = any(re.match(r"lanebus (monitor|foxglove)", c) for _, c in commands_of(body, number))
+        watched = any(re.match(r"lanebus (monitor|foxglove|tensorboard --run)", c) for _, c in commands_of(body, number))
         lines.append(f"WATCHED={'1' if watched else ''}; LOOKED=")
         for n, cmd in commands_of(body, number):
             if _kind(cmd) == "run":

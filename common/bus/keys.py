@@ -17,7 +17,7 @@ __all__ = [
     "ROOT", "run_prefix", "everything", "rollout", "rollouts", "weights", "metrics",
     "all_metrics", "credit", "control", "status", "generation", "fitness", "all_fitness", "alive", "all_alive", "message_type", "alive_role",
     "validate_run_name", "FAMILIES", "family", "with_run", "every_run", "every_run_alive", "run_of",
-    "metrics_source", "is_concrete", "role_metrics", "role_alive", "run_config", "join",
+    "metrics_source", "is_metrics", "is_concrete", "role_metrics", "role_alive", "run_config", "join",
 ]
 
 ROOT = "lanebus"
@@ -95,6 +95,14 @@ def metrics_source(key: str) -> tuple[str, int]:
     if len(parts) != 5 or parts[0] != ROOT or parts[2] != "metrics" or not parts[4].isdigit() or not parts[3]:
         raise ValueError(f"not a lanebus metrics key: {key!r}")
     return parts[3], int(parts[4])
+
+
+def is_metrics(key: str, run: str | None = None) -> bool:
+    """Whether ``key`` is a metrics key made by :func:`metrics` (of run ``run``, if given: None or "" is any run), not its rejected
+    channel's."""
+    parts = str(key).split("/")
+    return (len(parts) == 5 and parts[0] == ROOT and parts[2] == "metrics" and parts[3] != "" and parts[4].isdigit()
+            and (not run or parts[1] == run))
 
 
 def all_metrics(run: str) -> str:

@@ -16,7 +16,8 @@ from lanebus.deploy.cli.joining import JOINING_ROLES
 
 __all__ = ["config_arguments", "train_arguments", "actor_arguments", "learner_arguments", "record_arguments",
            "router_arguments", "inspect_arguments", "replay_arguments", "monitor_arguments", "recover_arguments",
-           "eval_arguments", "collect_arguments", "learn_arguments", "plot_arguments", "foxglove_arguments"]
+           "eval_arguments", "export_arguments", "collect_arguments", "learn_arguments", "plot_arguments", "foxglove_arguments",
+           "tensorboard_arguments"]
 
 
 def config_arguments(p: argparse.ArgumentParser, role: str) -> None:
@@ -127,6 +128,21 @@ def eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-table", action="store_true", help="with --video: skip the evaluation table")
 
 
+def export_arguments(p: argparse.ArgumentParser) -> None:
+    from lanebus.deploy.export.interface import EPILOG, OPSET, OPSETS
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
+    p.add_argument("checkpoint", help="a checkpoint.safetensors written by the learner (train, learn); its header's "
+                                      "run config says which network, algorithm and env")
+    p.add_argument("--onnx", required=True, metavar="FILE",
+                   help="the ONNX file to write (its folder is made; a file there is replaced, and only once the "
+                        "graph has been checked)")
+    p.add_argument("--opset", type=int, default=OPSET, choices=OPSETS, metavar="N",
+                   help=f"ONNX opset of the graph, {OPSETS[0]}..{OPSETS[-1]} (default: {OPSET}, which ONNX Runtime "
+                        f"1.12 and later runs); an older one for an older runtime")
+
+
 def collect_arguments(p: argparse.ArgumentParser) -> None:
     config_arguments(p, "collect")
     p.add_argument("policy", metavar="POLICY",
@@ -190,3 +206,9 @@ def foxglove_arguments(p: argparse.ArgumentParser) -> None:
                 "(quote the topic, \"lanebus/<run>/metrics/learner/0\".values..., if the run name has a '.').\n"
                 "Needs the foxglove-sdk package: pip install -e '.[foxglove]'.")
     add_arguments(p, FoxgloveConfig)
+
+
+def tensorboard_arguments(p: argparse.ArgumentParser) -> None:
+    from lanebus.deploy.observe.tensorboard_export import add_tensorboard_arguments
+
+    add_tensorboard_arguments(p)

@@ -75,6 +75,9 @@ VERBS: tuple[Verb, ...] = (
          arguments.recover_arguments, tools.run_recover),
     Verb("eval", "evaluate a checkpoint on fixed seeds beside random, the constant policies and the expert",
          arguments.eval_arguments, roles.run_eval, roles.prepare_eval),
+    Verb("export", "write a checkpoint's greedy policy as an ONNX graph (raw observation in; action and Q-values or "
+                   "logits out; lane switching's action mask an input) for a stack that runs it without lanebus",
+         arguments.export_arguments, tools.run_export),
     Verb("collect", "actors drive a fixed policy (the expert, random, a constant one or a checkpoint) only to record "
                     "data: router, recorder, a counting learner and actors, no learning",
          arguments.collect_arguments, roles.run_collect, roles.prepare_collect),
@@ -86,6 +89,9 @@ VERBS: tuple[Verb, ...] = (
     Verb("foxglove", "a Foxglove WebSocket server with a live run's channels and their protobuf schemas (subscribes "
                      "only, with the run's read-only monitor user)",
          arguments.foxglove_arguments, tools.run_foxglove),
+    Verb("tensorboard", "TensorBoard event files of archived runs (or of a live run, subscribing only): their metrics "
+                        "at the learner's env steps, charts/SPS, the evaluation and config as text",
+         arguments.tensorboard_arguments, tools.run_tensorboard),
 )
 BY_NAME = {verb.name: verb for verb in VERBS}
 ROLES = {verb.name: verb.help for verb in VERBS}  # verb -> its one-line help

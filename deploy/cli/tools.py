@@ -1,4 +1,5 @@
-"""The verbs that run whole in one step, without a run's config: monitor, inspect, plot, foxglove, recover.
+"""The verbs that run whole in one step, without a run's config: monitor, inspect, plot, foxglove, recover,
+export, tensorboard.
 
 Each takes the parsed arguments and returns the exit code; a FileNotFoundError, ValueError or ConfigError it
 raises is an error of use (exit code 2, ``commands.main``).
@@ -12,7 +13,8 @@ from pathlib import Path
 
 from lanebus.deploy.cli.signals import sigterm_as_interrupt
 
-__all__ = ["run_monitor", "run_inspect", "run_plot", "run_foxglove", "run_recover"]
+__all__ = ["run_monitor", "run_inspect", "run_plot", "run_foxglove", "run_recover", "run_export",
+           "run_tensorboard"]
 
 
 def run_monitor(args: argparse.Namespace) -> int:
@@ -64,3 +66,36 @@ def run_recover(args: argparse.Namespace) -> int:
     kept, size = recover(broken, fixed)
     print(f"recovered {kept} messages from {broken} ({size / 1e6:.2f} MB) into {fixed}")
     return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Exit code 2 with one line if onnx or onnxruntime is missing; 1 if the graph does not act as lanebus does."""
+    from lanebus.deploy.export.onnx_policy import ExportMismatch, OnnxMissing, export_onnx
+
+    try:
+        print(export_onnx(args.checkpoint, args.onnx, opset=args.opset).describe())
+    except OnnxMissing as exc:
+        print(f"lanebus export: error: {exc}", file=sys.stderr)
+        return 2
+    except ExportMismatch as exc:
+        print(f"lanebus export: error: nothing written: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def run_tensorboard(args: argparse.Namespace) -> int:
+    """Exit code 2 with one line if the tensorboard package is missing; Ctrl-C (or SIGTERM) ends a live export
+    with its events written (exit code 0), an export of archives with 130."""
+    from lanebus.deploy.observe.tensorboard_events import TensorboardMissing
+    from lanebus.deploy.observe.tensorboard_export import tensorboard_main
+
+    if not args.sources:  # live: SIGTERM ends it as Ctrl-C does, its events written
+        sigterm_as_interrupt()
+    try:
+        return tensorboard_main(args)
+    except TensorboardMissing as exc:
+        print(f"lanebus tensorboard: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lanebus tensorboard: interrupted", file=sys.stderr)
+        return 130

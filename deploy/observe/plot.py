@@ -42,7 +42,8 @@ from lanebus.common.archive.pieces import archive_pieces, read_archive
 from lanebus.common.bus import keys, wire
 from lanebus.deploy.observe.bands import draw_group, group_labels, group_runs
 
-__all__ = ["DEFAULT_PANELS", "X_AXES", "PlotError", "RunCurves", "describe", "load_run", "plot_archives", "run_labels"]
+__all__ = ["DEFAULT_PANELS", "X_AXES", "PlotError", "RunCurves", "describe", "load_run", "plot_archives", "run_labels",
+           "run_config", "archived_metrics"]
 
 RETURN, CRASH, LOSS, RATE, LAG = ("charts/mean_return", "charts/crash_rate", "@loss", "@steps_per_s", "@lag")
 LOSSES = ("losses/td_loss", "losses/policy_loss")  # a run's loss: the first of these its learner publishes
@@ -151,7 +152,7 @@ class RunCurves:
         return [p for p in out if math.isfinite(p[2])]
 
 
-def _run_config(source: str | Path, pieces) -> dict:
+def run_config(source: str | Path, pieces) -> dict:
     """The config of the archive's metadata, else of the run folder's config.json; {} if neither reads."""
     texts = [read_metadata(piece.path).get("config", {}).get("json") for piece in pieces]
     where = Path(source) if Path(source).is_dir() else Path(source).parent
@@ -176,45 +177,43 @@ def _references(source: str | Path) -> dict[str, float]:
             and isinstance(r.get("mean_return"), (int, float))}
 
 
+def archived_metrics(source: str | Path, pieces, run: str | None, progress: bool = False, desc: str = "read"):
+    """(MCAP message, its decoded Metrics) of every well-formed Metrics message of run ``run`` (None: any) in the
+    archive's ``pieces``, in log-time order; of finished pieces only the metrics channels are read."""
+    counts = [channel_counts(p.path) for p in pieces]
+    topics = total = None
+    if all(c is not None for c in counts):
+        topics = {t for c in counts for t in c if keys.is_metrics(t, run)}
+        total = sum(n for c in counts for t, n in c.items() if t in topics)
+    with tqdm(total=total, unit="msg", desc=desc, disable=not progress, dynamic_ncols=True, leave=False) as bar:
+        for m in read_archive(source, topics):
+            if m.type_name != "Metrics" or not keys.is_metrics(m.topic, run):
+                continue
+            bar.update()
+            try:
+                yield m, wire.decode("Metrics", m.data)
+            except wire.WireError:
+                continue
+
+
 def load_run(source: str | Path, progress: bool = False) -> RunCurves:
     """Every Metrics message of the run archived at ``source``. FileNotFoundError if there is no archive."""
     pieces = [p for p in archive_pieces(source) if p.state != "missing"]
     if not pieces:
         raise FileNotFoundError(f"{str(source)!r}: every piece of its archive is missing")
-    config = _run_config(source, pieces)
+    config = run_config(source, pieces)
     name = str(config.get("run") or "") or None
-    counts = [channel_counts(p.path) for p in pieces]
-    topics = total = None
-    if all(c is not None for c in counts):  # finished pieces: read only the metrics channels
-        topics = {t for c in counts for t in c if _is_metrics(t, name)}
-        total = sum(n for c in counts for t, n in c.items() if t in topics)
     run = RunCurves(name or "", str(source), references=_references(source), config=config)
     seen_runs: set[str] = set()
-    with tqdm(total=total, unit="msg", desc=f"read {name or Path(source).name}", disable=not progress,
-              dynamic_ncols=True, leave=False) as bar:
-        for m in read_archive(source, topics):
-            if m.type_name != "Metrics" or not _is_metrics(m.topic, name):
-                continue
-            bar.update()
-            try:
-                msg = wire.decode("Metrics", m.data)
-            except wire.WireError:
-                continue
-            parts = m.topic.split("/")
-            seen_runs.add(parts[1])
-            who = "/".join(parts[3:5])
-            run.by_publisher.setdefault(who, []).append((m.log_time_ns, dict(msg.values)))
+    for m, msg in archived_metrics(source, pieces, name, progress, f"read {name or Path(source).name}"):
+        parts = m.topic.split("/")
+        seen_runs.add(parts[1])
+        run.by_publisher.setdefault("/".join(parts[3:5]), []).append((m.log_time_ns, dict(msg.values)))
     if not run.name:
         run.name = min(seen_runs) if len(seen_runs) == 1 else Path(source).name
     for msgs in run.by_publisher.values():
         msgs.sort(key=lambda tv: tv[0])
     return run
-
-
-def _is_metrics(topic: str, run: str | None) -> bool:
-    parts = topic.split("/")
-    return (len(parts) == 5 and parts[0] == keys.ROOT and parts[2] == "metrics"
-            and not topic.endswith(keys.REJECTED_SUFFIX) and (run is None or parts[1] == run))
 
 
 def _panels(metrics: Sequence[str], x: str) -> list[tuple[str, str] | None]:
