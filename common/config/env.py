@@ -16,7 +16,13 @@ DEFAULT_TRAFFIC_SPEEDS = (0.40, 14.0, 18.0, 0.40, 20.0, 24.0, 0.20, 27.0, 31.0)
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The env; every field after ``id`` is a lane-switching option (docs/task.md)."""
+    """The env; every field after ``id`` is a lane-switching option (docs/task.md).
+
+    >>> EnvConfig(guard_gap_m=0.0, lane_change_cost=0.05).observation    # the task without the guard
+    'kinematics'
+    >>> EnvConfig(id="CartPole-v1").id
+    'CartPole-v1'
+    """
 
     id: str = option(LANE_SWITCH_ID, "gymnasium env id (any registered id, e.g. CartPole-v1)",
                      flag="--env")

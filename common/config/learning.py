@@ -11,6 +11,11 @@ __all__ = ["DQNConfig", "OnPolicyConfig", "ReinforceConfig", "PPOConfig", "Searc
 
 @dataclass(frozen=True)
 class DQNConfig:
+    """DQN's hyperparameters (``--dqn.*``; docs/algorithms.md).
+
+    >>> DQNConfig(double=True, n_step=3, hidden=(128, 128)).n_step
+    3
+    """
     hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the Q-network MLP", at_least=1)
     lr: float = option(5e-4, "Adam learning rate", above=0)
     lr_end_fraction: float = option(1.0, "the learning rate decays linearly to lr*this at the end of the budget "
@@ -75,6 +80,11 @@ class OnPolicyConfig:
 
 @dataclass(frozen=True)
 class ReinforceConfig:
+    """REINFORCE's hyperparameters (``--reinforce.*``; docs/algorithms.md).
+
+    >>> ReinforceConfig(lr=1e-3).lr
+    0.001
+    """
     hidden: tuple[int, ...] = option((64, 64), "hidden layer sizes of the policy (and value) MLP", at_least=1)
     lr: float = option(1e-3, "Adam learning rate of the policy", above=0)
     value_lr: float = option(1e-3, "Adam learning rate of the value baseline", above=0)
@@ -93,6 +103,11 @@ class ReinforceConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
+    """PPO's hyperparameters (``--ppo.*``; docs/algorithms.md).
+
+    >>> PPOConfig(epochs=4).epochs
+    4
+    """
     # highway-env's published PPO recipe: MLP 256-256, lr 5e-4, gamma 0.8, batch 64, 10 epochs
     hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the policy and value MLPs", at_least=1)
     lr: float = option(5e-4, "Adam learning rate (policy and value)", above=0)
@@ -120,7 +135,11 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class SearchConfig:
-    """Gradient-free policy search: hill-climbing and evolution strategies."""
+    """Gradient-free policy search: hill-climbing and evolution strategies (``--search.*``).
+
+    >>> SearchConfig(population=16).population
+    16
+    """
 
     hidden: tuple[int, ...] = option((16,), "hidden layer sizes of the policy MLP", at_least=1)
     sigma: float = option(0.1, "perturbation scale: candidates are theta +- sigma * eps", above=0)

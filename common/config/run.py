@@ -53,6 +53,11 @@ class BusConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
+    """The evaluation and checkpoint selection (``--eval.*``; docs/evaluation.md).
+
+    >>> RunConfig(eval=EvalConfig(episodes=20, planner=False)).eval.seed   # the test set's first seed
+    10000
+    """
     episodes: int = option(100, "evaluation episodes at the end of training (every reference plays the same seeds; "
                                 "a crash ends its episode early and costs its seed many return points, so on few "
                                 "episodes one crash widens the standard error enough to hide a real lead; "

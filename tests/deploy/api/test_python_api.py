@@ -57,3 +57,12 @@ def test_train_returns_the_runs_result_and_its_paths(tmp_path):
     assert result.summary["learner"]["learner/env_steps"] >= 400
     with pytest.raises(lanebus.ConfigError, match="actors"):
         lanebus.train(env={"id": "CartPole-v1"}, actors=-1)
+
+
+def test_every_docstring_example_of_the_api_and_its_config_classes_runs():
+    import doctest
+
+    from lanebus.common.config import env, learning, run
+
+    for module in (lanebus, env, learning, run):
+        assert doctest.testmod(module).failed == 0, module.__name__
