@@ -79,7 +79,8 @@ def test_the_compose_file_follows_the_compose_spec_and_its_actors_scale():
 
 def test_every_kubernetes_manifest_passes_the_kubernetes_schema():
     docs = _k8s_docs()
-    assert {d["kind"] for _, d in docs} == {"ConfigMap", "Deployment", "Service", "Job", "PersistentVolumeClaim"}
+    assert {d["kind"] for _, d in docs} == {"ConfigMap", "Deployment", "Service", "Job", "PersistentVolumeClaim",
+                                            "NetworkPolicy"}
     version = kubernetes_validate.latest_version()
     for name, doc in docs:
         kubernetes_validate.validate(doc, version, strict=True)
@@ -106,7 +107,7 @@ def test_kubernetes_selectors_select_and_every_reference_exists():
     assert selected == ["lanebus-router"]
     assert by_kind["Deployment"]["lanebus-actor"]["spec"]["replicas"] >= 1
     claims = set(by_kind["PersistentVolumeClaim"])
-    assert any(v.get("persistentVolumeClaim") for v in pods["lanebus-recorder"][0]["volumes"])
+    assert any(v.get("persistentVolumeClaim") for v in pods["lanebus-learner"][0]["volumes"])  # its run folder
     run = by_kind["ConfigMap"]["lanebus-run"]["data"]
     zenoh = by_kind["ConfigMap"]["lanebus-zenoh"]["data"]
     for name, (spec, _) in pods.items():
@@ -116,7 +117,8 @@ def test_kubernetes_selectors_select_and_every_reference_exists():
             if "persistentVolumeClaim" in volume:
                 assert volume["persistentVolumeClaim"]["claimName"] in claims
         (container,) = spec["containers"]
-        env = {e["name"]: run[e["valueFrom"]["configMapKeyRef"]["key"]] for e in container.get("env", [])}
+        env = {e["name"]: run[e["valueFrom"]["configMapKeyRef"]["key"]] for e in container.get("env", [])
+               if "configMapKeyRef" in e.get("valueFrom", {})}
         args = [re.sub(r"\$\((\w+)\)", lambda m, env=env: env[m.group(1)], a) for a in container["args"]]
         _check_command(args)
         config = args[args.index("--bus.config-file") + 1]
