@@ -49,7 +49,8 @@ def fetch_weights(bus: Bus, key: str, stop: threading.Event, within: float, requ
                   max_pause: float = 2.0):
     """The learner's current Weights message; None if ``stop`` is set, or none came and not ``required``.
 
-    ``check(msg)`` may raise WireError: that answer is counted in ``bus.drops`` and not returned.
+    ``check(msg)`` may raise WireError (or any ValueError): that answer is counted in ``bus.drops`` and not
+    returned, and the wait goes on.
     ``arrived()``: a Weights message that came another way meanwhile (a broadcast the caller subscribed
     to and checked), or None; it ends the wait too, so a learner too busy to answer queries cannot hold
     an actor that already has its weights.
@@ -67,6 +68,8 @@ def fetch_weights(bus: Bus, key: str, stop: threading.Event, within: float, requ
                 return answer
             except WireError as exc:
                 bus.drops.drop(exc.kind, key, str(exc))
+            except ValueError as exc:  # a bad answer must never end a late joiner
+                bus.drops.drop("bad_value", key, str(exc))
         left = deadline - time.monotonic()
         if left <= 0:
             if required:

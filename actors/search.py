@@ -24,7 +24,7 @@ from lanebus.actors.evaluation.evaluate import play_episode
 from lanebus.actors.rollout.policies import EnvMasked, behaviour_policy
 from lanebus.common import perturbation
 from lanebus.common.bus import keys, wire
-from lanebus.common.bus.validation import check_generation, check_weights
+from lanebus.common.bus.validation import check_generation, check_weights, version_ceiling
 from lanebus.common.config import RunConfig, auto_actor_count
 from lanebus.common.config.algorithms import algorithm
 from lanebus.common.config.seeds import actor_seed
@@ -116,13 +116,21 @@ class SearchActor(ActorRole):
     def _fetch_theta(self, within: float, required: bool) -> bool:
         """The learner's current theta from its queryable; False if it did not answer."""
         self.weights_queries += 1
+        held = self.version if self.version >= 0 else None  # the version rule of broadcast weights, from it
         answer = fetch_weights(self.bus, keys.weights(self.cfg.run), self.stop, within, required=required,
-                               check=lambda m: check_weights(m, self.reference, None, self.cfg.algo))
+                               check=lambda m: self._check_answer(m, held))
         if answer is None:
             return False
         self.policy.load(answer)  # checks names and shapes against our network
         self.theta, self.version = torch.from_numpy(self.policy.net.flat()), int(answer.version)
         return True
+
+    def _check_answer(self, msg, held: int | None) -> None:
+        """WireError unless the learner's answer fits the network and the run, at a version no older than the
+        one held and at most MAX_VERSION_STEP past it (or, holding none, one the run's budget can reach)."""
+        if held is not None and msg.version < held:
+            raise wire.WireError("old_version", f"version {msg.version}; this actor holds {held}")
+        check_weights(msg, self.reference, held, self.cfg.algo, ceiling=version_ceiling(self.cfg))
 
     def _follow(self, gen) -> bool:
         """Bring theta to ``gen.generation``: from seeds if we hold the one before, else by asking."""

@@ -21,6 +21,7 @@ from pathlib import Path
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
 from lanebus.common.bus.role import Role
+from lanebus.common.bus.session import check_fits
 from lanebus.common.bus.validation import RolloutLimits, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
 from lanebus.common.config import RunConfig
@@ -97,6 +98,8 @@ class Learner(Role):
         if self.resume:
             self._load_resume_state()
         self.current_weights = self._weights_message() if self.trainer.network is not None else None
+        if self.current_weights is not None:  # before the bus opens: weights no receiver takes are a config error
+            check_fits(self.cfg.bus, self.current_weights.ByteSize(), "the weights message")
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus

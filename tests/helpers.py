@@ -1,5 +1,5 @@
-"""What many tests share: the repository's root, free loopback ports, joining a run as one of its roles, and the
-credential files of a launcher that died."""
+"""What many tests share: the repository's root, free loopback ports, joining a run as one of its roles, the
+credential files of a launcher that died, and crafted arrays that no receiver may take."""
 
 from __future__ import annotations
 
@@ -80,3 +80,28 @@ def load_bench(script: str, monkeypatch):
     monkeypatch.setitem(sys.modules, spec.name, module)
     spec.loader.exec_module(module)
     return module
+
+
+def crafted_arrays() -> dict[str, dict]:
+    """Array messages (as keyword arguments of ``wire.Array``) that parse but must never decode, by what is wrong:
+    each once made numpy raise a bare ValueError (or would make it allocate what it cannot)."""
+    huge = 2**32 - 1  # the largest uint32 dimension
+    return {
+        "65_dims": dict(dtype="float32", shape=[1] * 65, data=b"\0" * 4),
+        "too_big": dict(dtype="float32", shape=[0, huge, huge, huge], data=b""),
+        "zero_last": dict(dtype="float32", shape=[huge, huge, 0], data=b""),
+        "huge_dims": dict(dtype="float32", shape=[65536] * 4, data=b""),
+        "short_data": dict(dtype="float32", shape=[3], data=b"12345"),
+        "bad_dtype": dict(dtype="object", shape=[1], data=b"x"),
+        "big_endian": dict(dtype=">f4", shape=[1], data=b"1234"),
+    }
+
+
+def wait_until(pred, timeout: float = 5.0) -> bool:
+    """Polls ``pred`` every 20 ms until it is true or ``timeout`` s have passed; its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()

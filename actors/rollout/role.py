@@ -21,7 +21,7 @@ from lanebus.actors.rollout.exploration import epsilon_schedule
 from lanebus.actors.rollout.loop import Actor, EpisodeStats
 from lanebus.actors.rollout.policies import behaviour_policy
 from lanebus.common.bus import keys, wire
-from lanebus.common.bus.validation import check_weights
+from lanebus.common.bus.validation import check_weights, version_ceiling
 from lanebus.common.config import RunConfig, auto_actor_count
 from lanebus.common.config.algorithms import algorithm, unroll
 from lanebus.common.config.seeds import actor_seed
@@ -37,14 +37,18 @@ class LatestWeights:
 
     Each one is checked before it is kept (common/bus/validation.py: the network's names and shapes,
     finite values, the run's algo, a version at most MAX_VERSION_STEP past the one held; the first
-    broadcast counts from -1, the learner's own answer to a query from anything); a bad one raises
-    WireError, which the Bus counts. An older or equal version is ignored, except that a selection
-    request addressed to ``actor_id`` (``score_episodes`` > 0) is kept for :meth:`take_request`.
+    broadcast counts from -1). The answer to a query (``from_query``: what a late joiner is given, at any
+    version the run has reached) passes the same rule once weights are held; before, its version must be
+    at most ``ceiling`` (:func:`~lanebus.common.bus.validation.version_ceiling`: what the run's budget can
+    reach), so no forged far-ahead version is kept and makes every real one after it look old. A bad one
+    raises WireError, which the Bus (or fetch_weights) counts. An older or equal version is ignored, from a
+    query too, except that a selection request addressed to ``actor_id`` (``score_episodes`` > 0) is kept
+    for :meth:`take_request`.
     """
 
     def __init__(self, reference: dict[str, tuple[int, ...]] | None = None, algo: str | None = None,
-                 actor_id: int | None = None):
-        self.reference, self.algo, self.actor_id = reference, algo, actor_id
+                 actor_id: int | None = None, ceiling: int | None = None):
+        self.reference, self.algo, self.actor_id, self.ceiling = reference, algo, actor_id, ceiling
         self._msg = None
         self._request = None
         self._lock = threading.Lock()
@@ -54,9 +58,9 @@ class LatestWeights:
 
     def offer(self, msg, from_query: bool = False) -> None:
         with self._lock:
-            held = None if from_query else (-1 if self._msg is None else int(self._msg.version))
+            held = None if self._msg is None and from_query else (-1 if self._msg is None else int(self._msg.version))
         if self.reference is not None:
-            check_weights(msg, self.reference, held, self.algo)
+            check_weights(msg, self.reference, held, self.algo, ceiling=self.ceiling if held is None else None)
         with self._lock:
             self.received += 1
             if msg.score_episodes > 0 and self.actor_id is not None and msg.score_actor == self.actor_id:
@@ -209,7 +213,7 @@ class RolloutActor(CreditedActor):
         self.policy = behaviour_policy(cfg, obs_shape, n_actions,
                                        epsilon_schedule(self.ident, n_actors, cfg.dqn, cfg.steps // n_actors), seed)
         self.weights = LatestWeights({k: tuple(v.shape) for k, v in self.policy.net.state_dict().items()}, cfg.algo,
-                                     self.ident)
+                                     self.ident, ceiling=version_ceiling(cfg))
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus

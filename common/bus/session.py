@@ -30,7 +30,8 @@ from lanebus.common.bus.observers import OBSERVER_ZIDS, observer_qos
 from lanebus.common.bus.wire import WireError, decode, encode
 from lanebus.common.config import BusConfig
 
-__all__ = ["Bus", "BusError", "DropCounter", "within", "zenoh_config", "zenoh_said"]
+__all__ = ["Bus", "BusError", "DropCounter", "check_fits", "max_message_bytes", "within", "zenoh_config",
+           "zenoh_said"]
 
 log = logging.getLogger("lanebus.bus")
 zenoh.init_log_from_env_or("error")
@@ -80,6 +81,25 @@ class DropCounter:
 STALL_TOLERANCE_S = 60
 
 
+# Zenoh's own bound on one (defragmented) message; lanebus lowers it to --bus.max-message-mb.
+_MAX_MESSAGE_KEY = "transport/link/rx/max_message_size"
+_ZENOH_MAX_MESSAGE = json.loads(zenoh.Config().get_json(_MAX_MESSAGE_KEY))
+
+
+def max_message_bytes(bus: BusConfig) -> int:
+    """The largest message, in bytes, a session of ``bus`` takes (``--bus.max-message-mb``)."""
+    return int(bus.max_message_mb * 1e6)
+
+
+def check_fits(bus: BusConfig, n_bytes: int, what: str) -> None:
+    """BusError unless a message of ``n_bytes`` (with a 10% margin for what grows: a selection request's fields)
+    fits ``--bus.max-message-mb``: a role whose messages no receiver would take says so before it starts."""
+    if n_bytes * 1.1 > max_message_bytes(bus):
+        raise BusError(f"{what} is {n_bytes / 1e6:.1f} MB, over --bus.max-message-mb {bus.max_message_mb:g} (with "
+                       f"a 10% margin): no receiver would take it; give every process of the run "
+                       f"--bus.max-message-mb {max(1.0, n_bytes * 1.2 / 1e6):.0f} or more")
+
+
 def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None,
                  credentials: RunCredentials | Credential | None = None, shared_memory: bool = False,
                  zid: str | None = None) -> zenoh.Config:
@@ -89,8 +109,12 @@ def zenoh_config(bus: BusConfig, mode: str = "client", listen: str | None = None
     ``shared_memory`` is off by default: payloads over 3 KB then go inline over the TCP link instead of
     through Zenoh's shared-memory pool, whose buffers a local subscriber that has not read them yet loses
     when the publisher undeclares or exits (measured: a replay burst into the real recorder kept 40-99 of
-    296 weights broadcasts with it on, all 296 with it off). Every role exits with ``os._exit``."""
+    296 weights broadcasts with it on, all 296 with it off). Every role exits with ``os._exit``.
+    The largest message it takes is ``--bus.max-message-mb`` (Zenoh drops a larger one where it is reassembled:
+    the router, every client), unless ``bus.config_file`` sets its own."""
     conf = zenoh.Config.from_file(bus.config_file) if bus.config_file else zenoh.Config()
+    if json.loads(conf.get_json(_MAX_MESSAGE_KEY)) == _ZENOH_MAX_MESSAGE:
+        conf.insert_json5(_MAX_MESSAGE_KEY, str(max_message_bytes(bus)))
     if not bus.config_file and bus.auth:
         if mode == "router" and isinstance(credentials, RunCredentials):
             who = None  # the router presents nothing: its own messages (the launcher's control) pass no rule
@@ -150,6 +174,7 @@ class Bus:
                  observer: bool = False):
         self.run, self.role, self.ident = run, role, ident
         self.drops = DropCounter(f"{role}/{ident}")
+        self.max_message = max_message_bytes(bus)  # a larger payload is counted (too_big) and dropped undecoded
         # observer: a session that only watches, which routers never let hold up a run (common/bus/observers.py)
         self.session = _open(bus, mode, listen, credentials, shared_memory, observer)
         self._declared: list = []
@@ -189,6 +214,8 @@ class Bus:
             if not keys.is_concrete(k):  # a put on `lanebus/r/*` passes the router's deny rules (common/bus/access.py)
                 self.drops.drop("wildcard_key", k, "published on a key expression with wildcards")
                 return
+            if self._too_big(k, sample.payload):
+                return
             try:
                 msg = decode(type_name or keys.message_type(k), sample.payload.to_bytes())
                 callback(k, msg)
@@ -202,8 +229,23 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
 
+    def _too_big(self, key: str, payload) -> bool:
+        """True (counted as too_big) for a payload over ``--bus.max-message-mb``, before anything decodes it."""
+        if len(payload) <= self.max_message:
+            return False
+        self.drops.drop("too_big", key, f"a payload of {len(payload)} bytes; at most {self.max_message} "
+                                        f"(--bus.max-message-mb)")
+        return True
+
     def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None]) -> None:
-        self._declared.append(self.session.declare_subscriber(key, callback))
+        """``callback(sample)`` for each sample on ``key``, undecoded; a payload over the size bound is counted and
+        dropped first."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if not self._too_big(str(sample.key_expr), sample.payload):
+                callback(sample)
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
 
     def serve(self, key: str, reply: Callable[[], object | None]) -> None:
         """Answer queries on ``key`` with ``reply()``: a message, bytes sent as they are (the coordinator's
@@ -224,6 +266,8 @@ class Bus:
                 continue
             if not keys.is_concrete(str(sample.key_expr)):
                 self.drops.drop("wildcard_key", key, f"a reply on {sample.key_expr}")
+                continue
+            if self._too_big(key, sample.payload):
                 continue
             yield sample.payload.to_bytes()
 

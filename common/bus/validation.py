@@ -2,10 +2,11 @@
 
 Decoding (common/bus/wire.py) proves the bytes parse and the arrays hold together;
 these checks prove the contents fit the run: actions in the env's range, every
-float finite, dtypes and shapes the env's, pieces no longer than a piece can be,
-actor ids the run assigned, weights with the network's names and shapes and a
-version that can follow the current one, generations that match the run's
-config. Each raises :class:`~lanebus.common.bus.wire.WireError` with a ``kind``, which the
+float finite, rewards and observations within the run's bounds (``--limits.*``),
+dtypes and shapes the env's, pieces no longer than a piece can be, actor ids the run
+assigned, weights with the network's names and shapes and a version that can follow
+the current one (or, for a late joiner's first, one the run can reach), generations
+that match the run's config. Each raises :class:`~lanebus.common.bus.wire.WireError` with a ``kind``, which the
 Bus counts by reason (``bus/dropped/<kind>``) and the message is never used.
 
     limits = RolloutLimits.for_run(cfg, obs_shape, n_actions, max_episode_steps)
@@ -21,9 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from lanebus.common.bus.wire import WireError, to_numpy
+from lanebus.common.config.run import LimitsConfig
 
-__all__ = ["RolloutLimits", "accepted_actor_ids", "MAX_SEQ_JUMP", "check_rollout_contents", "check_weights", "check_generation", "MAX_VERSION_STEP",
-           "max_episode_steps"]
+__all__ = ["RolloutLimits", "accepted_actor_ids", "MAX_SEQ_JUMP", "check_rollout_contents", "check_weights",
+           "check_generation", "MAX_VERSION_STEP", "max_episode_steps", "version_ceiling"]
 
 # A broadcast may skip versions (a chunk of updates can cross several), but never by more than this.
 MAX_VERSION_STEP = 10_000
@@ -31,6 +33,9 @@ MAX_VERSION_STEP = 10_000
 MAX_SEQ_JUMP = 1000
 # Episode length when the env declares none.
 DEFAULT_EPISODE_LIMIT = 100_000
+# Magnitude bounds of rewards and observations when no run config gives them (--limits.*'s defaults).
+DEFAULT_MAX_REWARD = LimitsConfig().max_reward
+DEFAULT_MAX_OBSERVATION = LimitsConfig().max_observation
 
 
 def accepted_actor_ids(cfg) -> int:
@@ -38,6 +43,15 @@ def accepted_actor_ids(cfg) -> int:
     from lanebus.common.config import auto_actor_count
 
     return cfg.actor_ids or auto_actor_count(cfg.actors)
+
+
+def version_ceiling(cfg) -> int:
+    """The highest policy version a run of ``cfg.steps`` env steps can publish, MAX_VERSION_STEP to spare: every
+    algorithm's version counts updates, batches or generations, each of at least one env step, except DQN's,
+    at most ``dqn.updates_per_step`` updates per env step. What bounds the first weights a late joiner is
+    given, which no version held bounds."""
+    per_step = max(1.0, float(cfg.dqn.updates_per_step)) if cfg.algo == "dqn" else 1.0
+    return int(cfg.steps * per_step) + MAX_VERSION_STEP
 
 
 def max_episode_steps(env) -> int:
@@ -59,11 +73,14 @@ class RolloutLimits:
     piece_steps: int        # the most transitions one piece may hold
     episode_steps: int      # the most steps an episode may have
     masks: bool | None = None  # pieces must carry action masks (True), must not (False), or either (None)
+    max_reward: float = DEFAULT_MAX_REWARD            # |reward| of every step (--limits.max-reward)
+    max_observation: float = DEFAULT_MAX_OBSERVATION  # |value| of every observation (--limits.max-observation)
 
     @classmethod
     def for_run(cls, cfg, obs_shape, n_actions: int, episode_steps: int, unroll: int) -> "RolloutLimits":
         return cls(tuple(obs_shape), int(n_actions), accepted_actor_ids(cfg),
-                   unroll if unroll > 0 else episode_steps, episode_steps, bool(cfg.env.mask_no_ops))
+                   unroll if unroll > 0 else episode_steps, episode_steps, bool(cfg.env.mask_no_ops),
+                   float(cfg.limits.max_reward), float(cfg.limits.max_observation))
 
 
 _FLOAT32 = np.dtype(np.float32)
@@ -72,6 +89,17 @@ _FLOAT32 = np.dtype(np.float32)
 def _finite(name: str, a: np.ndarray) -> None:
     if a.dtype.kind == "f" and not np.isfinite(a).all():
         raise WireError("not_finite", f"{name} holds NaN or infinite values")
+
+
+def _bounded(name: str, a: np.ndarray, bound: float, kind: str, flag: str) -> None:
+    """WireError ``not_finite`` for NaN or inf, ``kind`` for a magnitude above ``bound``."""
+    if a.size == 0:
+        return
+    lo, hi = float(a.min()), float(a.max())  # NaN anywhere makes both NaN
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise WireError("not_finite", f"{name} holds NaN or infinite values")
+    if lo < -bound or hi > bound:
+        raise WireError(kind, f"{name} in [{lo:.3g}, {hi:.3g}]; at most {bound:g} in magnitude ({flag})")
 
 
 def check_rollout_contents(msg, arrays: dict[str, np.ndarray], limits: RolloutLimits) -> None:
@@ -105,25 +133,34 @@ def check_rollout_contents(msg, arrays: dict[str, np.ndarray], limits: RolloutLi
     for name in ("observations", "rewards", "log_probs"):
         if arrays[name].dtype != _FLOAT32:  # not dtype.name, which builds a string (5 µs) on every call
             raise WireError("bad_dtype", f"{name} are {arrays[name].dtype.name}, not float32")
-        _finite(name, arrays[name])
+    _bounded("observations", arrays["observations"], limits.max_observation, "obs_out_of_range",
+             "--limits.max-observation")
+    _bounded("rewards", arrays["rewards"], limits.max_reward, "reward_out_of_range", "--limits.max-reward")
+    _finite("log_probs", arrays["log_probs"])
     if (arrays["log_probs"] > 1e-6).any():
         raise WireError("bad_log_prob", "a behaviour log-probability above 0")
     if not math.isfinite(msg.episode_return):
         raise WireError("not_finite", f"episode_return {msg.episode_return}")
+    if abs(msg.episode_return) > limits.max_reward * limits.episode_steps:
+        raise WireError("reward_out_of_range", f"episode_return {msg.episode_return:.3g}; at most "
+                                               f"{limits.episode_steps} steps of --limits.max-reward {limits.max_reward:g}")
     if msg.terminated and msg.truncated:
         raise WireError("bad_rollout", "a piece cannot be both terminated and truncated")
 
 
 def check_weights(msg, reference: dict[str, tuple[int, ...]], held_version: int | None,
-                  algo: str | None = None) -> None:
+                  algo: str | None = None, ceiling: int | None = None) -> None:
     """WireError unless ``msg`` has the network's tensor names and shapes, finite float32 values, the run's
     algo, and (when ``held_version`` is given) a version at most MAX_VERSION_STEP above it (older
-    versions are the caller's to ignore)."""
+    versions are the caller's to ignore), and (when ``ceiling`` is given: :func:`version_ceiling`) one at
+    most that."""
     if algo is not None and msg.algo != algo:
         raise WireError("weights_mismatch", f"weights for algo {msg.algo!r}, this run trains {algo!r}")
     if held_version is not None and msg.version > held_version + MAX_VERSION_STEP:
         raise WireError("bad_version", f"version {msg.version} cannot follow {held_version} "
                                        f"(at most {MAX_VERSION_STEP} ahead)")
+    if ceiling is not None and msg.version > ceiling:
+        raise WireError("bad_version", f"version {msg.version}; a run of this budget reaches at most {ceiling}")
     names = [t.name for t in msg.tensors]
     if sorted(names) != sorted(reference) or len(set(names)) != len(names):
         raise WireError("weights_mismatch", f"tensors {sorted(names)} != network's {sorted(reference)}")

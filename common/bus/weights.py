@@ -14,6 +14,7 @@ checkpoints (``load_checkpoint(path, arrays=True)``) in numpy.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,11 +61,32 @@ def load_into(net, msg: Weights) -> None:
 
 
 def save_checkpoint(path: str | Path, state_dict: dict[str, torch.Tensor], meta: dict) -> None:
-    """A safetensors file; ``meta`` (JSON-able) goes in its header."""
+    """A safetensors file; ``meta`` (JSON-able) goes in its header. Written atomically: into a temporary file in
+    the same folder, flushed to disk, then renamed onto ``path`` (the launcher takes a checkpoint that exists
+    as a finished run's, so a crash or a full disk mid-write must leave none, or the one before, there)."""
     from safetensors.torch import save_file
 
+    path = Path(path)
     tensors = {k: v.detach().cpu().contiguous() for k, v in state_dict.items()}
-    save_file(tensors, str(path), metadata={"lanebus": json.dumps(meta, sort_keys=True)})
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        save_file(tensors, str(tmp), metadata={"lanebus": json.dumps(meta, sort_keys=True)})
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    try:  # the rename itself, on disk
+        folder = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(folder)
+    except OSError:
+        pass
+    finally:
+        os.close(folder)
 
 
 def load_checkpoint(path: str | Path, arrays: bool = False) -> tuple[dict, dict]:

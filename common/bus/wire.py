@@ -31,7 +31,7 @@ from lanebus.common.bus.lanebus_pb2 import (
 
 __all__ = [
     "Array", "Control", "Credit", "Fitness", "Generation", "Metrics", "Rollout", "Tensor", "Weights",
-    "MESSAGE_TYPES", "WireError", "from_numpy", "to_numpy", "encode", "decode",
+    "MESSAGE_TYPES", "MAX_DIMS", "MAX_ELEMENTS", "WireError", "from_numpy", "to_numpy", "encode", "decode",
     "check_rollout", "rollout_arrays",
 ]
 
@@ -42,6 +42,10 @@ MESSAGE_TYPES = {cls.DESCRIPTOR.name: cls for cls in (Rollout, Weights, Metrics,
 _DTYPES = {"float32", "float64", "float16", "int8", "int16", "int32", "int64", "uint8",
            "uint16", "uint32", "uint64", "bool"}
 _LITTLE = {name: np.dtype(name).newbyteorder("<") for name in _DTYPES}  # each as the wire's bytes hold it
+# An array's bounds, checked before numpy sees its shape: numpy takes at most 64 dimensions and raises a
+# ValueError, not a WireError, for more, or for a shape whose element count overflows.
+MAX_DIMS = 32
+MAX_ELEMENTS = 2**40
 
 
 class WireError(ValueError):
@@ -61,19 +65,29 @@ def from_numpy(array) -> Array:
 
 
 def to_numpy(msg: Array) -> np.ndarray:
-    """A read-only view (no copy) of the array's bytes; WireError if they do not fit.
+    """A read-only view (no copy) of the array's bytes; WireError, never another error, if they do not fit.
 
+    The shape is bounded before numpy sees it (at most MAX_DIMS dimensions, at most MAX_ELEMENTS elements
+    even when one dimension is 0), so a crafted one ("array is too big", 65 dimensions) is a WireError too.
     Every piece's four arrays come through here on the learner's delivery thread, so it keeps to
     Python ints and a looked-up dtype (``np.prod`` and ``np.dtype(name)`` took 2/3 of its 22 µs).
     """
     dtype = _LITTLE.get(msg.dtype)
     if dtype is None:
-        raise WireError("bad_dtype", f"unknown dtype {msg.dtype!r}")
+        raise WireError("bad_dtype", f"unknown dtype {msg.dtype[:40]!r}")
     shape = tuple(msg.shape)  # unsigned on the wire: no negative dimension gets here
+    if len(shape) > MAX_DIMS:
+        raise WireError("bad_shape", f"{len(shape)} dimensions; at most {MAX_DIMS}")
     data = msg.data
-    if len(data) != math.prod(shape) * dtype.itemsize:
-        raise WireError("bad_shape", f"{len(data)} bytes for shape {shape} of {msg.dtype}")
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
+    n = math.prod(shape)
+    if len(data) != n * dtype.itemsize:
+        raise WireError("bad_shape", f"{len(data)} bytes for shape {shape[:8]} of {msg.dtype}")
+    if n == 0 and math.prod(d or 1 for d in shape) > MAX_ELEMENTS:  # empty, yet numpy would overflow on it
+        raise WireError("bad_shape", f"shape {shape[:8]} holds more than {MAX_ELEMENTS} elements")
+    try:
+        return np.frombuffer(data, dtype=dtype).reshape(shape)
+    except ValueError as exc:  # nothing known reaches here; a crafted array must never raise anything else
+        raise WireError("bad_shape", f"shape {shape[:8]} of {msg.dtype}: {exc}") from None
 
 
 def encode(message) -> bytes:

@@ -2,7 +2,7 @@
 
     env         EnvConfig: the env and the lane-switching task
     learning    DQNConfig, ReinforceConfig, PPOConfig, OnPolicyConfig, SearchConfig
-    run         RunConfig (the whole run) and its sections: bus, eval, record, offline, collect
+    run         RunConfig (the whole run) and its sections: bus, eval, record, limits, offline, collect
     host        HostConfig: cores and roles on one host, how many actors a machine holds
     options     dataclass configs <-> TOML files and command-line flags, with their checks
     algorithms  the algorithm registry: --algo's choices, what each acts and versions by
@@ -30,12 +30,13 @@ from lanebus.common.config.run import (
                                         BusConfig,
                                         CollectConfig,
                                         EvalConfig,
+                                        LimitsConfig,
                                         OfflineConfig,
                                         RecordConfig,
                                         RunConfig,
 )
 
 __all__ = ["LANE_SWITCH_ID", "DEFAULT_TRAFFIC_SPEEDS", "DEFAULT_ENDPOINT", "EnvConfig", "DQNConfig", "ReinforceConfig",
-           "PPOConfig", "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig",
+           "PPOConfig", "OnPolicyConfig", "SearchConfig", "BusConfig", "EvalConfig", "RecordConfig", "LimitsConfig", "OfflineConfig",
            "CollectConfig", "RunConfig", "HostConfig", "LOCAL_ROLES", "parse_cores", "format_cores", "auto_actor_count",
            "check_actor_count", "machine_actor_limit", "ConfigError"]

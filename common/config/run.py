@@ -20,7 +20,8 @@ from lanebus.common.config.learning import DQNConfig, OnPolicyConfig, PPOConfig,
 from lanebus.common.config.options import ConfigError, check_ranges, option
 from lanebus.common.config.seeds import DEV_SEED, TEST_SEED
 
-__all__ = ["DEFAULT_ENDPOINT", "BusConfig", "EvalConfig", "RecordConfig", "OfflineConfig", "CollectConfig", "RunConfig"]
+__all__ = ["DEFAULT_ENDPOINT", "BusConfig", "EvalConfig", "RecordConfig", "LimitsConfig", "OfflineConfig", "CollectConfig",
+           "RunConfig"]
 
 # A local run listens here, and every role connects here by default (zenohd uses 7447).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7450"
@@ -42,8 +43,16 @@ class BusConfig:
                                  "already at --bus.connect (`lanebus router`, or any Zenoh router; its config "
                                  "decides auth); 'auto': external when --bus.connect is given and --bus.listen "
                                  "is not, else embed", choices=("auto", "embed", "external"))
+    max_message_mb: float = option(64.0, "the largest message every lanebus session and router takes (Zenoh's "
+                                         "transport/link/rx/max_message_size, 1 GiB by default): a larger one is "
+                                         "dropped by the router and counted and dropped by every receiver, so no "
+                                         "one message makes a process hold a gigabyte; it must exceed the weights "
+                                         "broadcast (4 bytes per network parameter: the learner refuses to start "
+                                         "otherwise), and every process of a run needs the same value",
+                                   at_least=0.1, at_most=1024)
 
     def __post_init__(self):
+        check_ranges(self, "bus.")
         for name in ("connect", "listen"):
             value = getattr(self, name)
             if not _ENDPOINT.match(value):
@@ -98,9 +107,41 @@ class RecordConfig:
     weights_every: int = option(1, "archive only every k-th weights broadcast of each piece (its first and its "
                                    "last are always kept; the others are counted as skipped in the recorder's "
                                    "summary and the piece's metadata); 1: every one", at_least=1)
+    rejected_per_min: int = option(1000, "refused payloads the recorder archives per #rejected channel per minute; "
+                                         "the rest are counted (rejected_skipped in its summary) but not stored, "
+                                         "so a flood of bad messages cannot fill the disk (0: none stored)",
+                                   at_least=0)
+    rejected_mb_per_min: float = option(16.0, "MB of refused payloads the recorder archives per #rejected channel "
+                                              "per minute; the rest are counted as with --record.rejected-per-min",
+                                        at_least=0)
+    min_free_mb: float = option(256.0, "the recorder finishes its archive and stops (exit code 1, the reason on "
+                                       "stderr) once the archive's filesystem has less than this many MB free "
+                                       "(checked every second), so a full disk never tears the archive or "
+                                       "starves the host (0: no check)", at_least=0)
 
     def __post_init__(self):
         check_ranges(self, "record.")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """What a received rollout may hold beyond being well-formed and finite (docs/runs.md, "Who may join, and what
+    is refused"); a piece outside them is refused and counted by reason, never trained on.
+
+    >>> LimitsConfig(max_reward=1e3).max_observation
+    1000000.0
+    """
+
+    max_reward: float = option(1e6, "a piece with a reward (or an episode return over its steps) larger in "
+                                    "magnitude is refused as reward_out_of_range: a finite but huge reward (1e30) "
+                                    "from a buggy or forged actor would poison every later Q target or return; "
+                                    "raise it for an env whose rewards are that large", above=0)
+    max_observation: float = option(1e6, "a piece with an observation value larger in magnitude is refused as "
+                                         "obs_out_of_range: one huge input saturates the network for every later "
+                                         "update; raise it for an env whose observations are that large", above=0)
+
+    def __post_init__(self):
+        check_ranges(self, "limits.")
 
 
 @dataclass(frozen=True)
@@ -170,6 +211,7 @@ class RunConfig:
     bus: BusConfig = option(BusConfig(), "Zenoh wiring")
     eval: EvalConfig = option(EvalConfig(), "final evaluation")
     record: RecordConfig = option(RecordConfig(), "the recorder: archive pieces, weights kept")
+    limits: LimitsConfig = option(LimitsConfig(), "bounds on what a received rollout may hold")
 
     def __post_init__(self):
         check_ranges(self)

@@ -5,14 +5,17 @@ with the protobuf schema of their type registered, so every message under a
 schema decodes: a payload that does not decode as its key's type (or a Rollout
 whose arrays do not hold together) goes, bytes unchanged, to the schema-less
 channel of its family (``lanebus/<run>/rollout#rejected``; so is a rollout or
-fitness key of an actor id the run does not accept) instead, and is counted. Nothing is dropped
-(``--record.weights-every k`` keeps every k-th weights broadcast of a piece, its first and last,
-and counts the others). The run's resolved config is every piece's ``config`` metadata; when it
+fitness key of an actor id the run does not accept) instead, and is counted: at most
+``--record.rejected-per-min`` payloads and ``--record.rejected-mb-per-min`` MB per rejected channel and
+minute are stored, the rest only counted (``rejected_skipped``; deploy/archive/recorder_limits.py). No
+well-formed message is dropped (``--record.weights-every k`` keeps every k-th weights broadcast of a piece,
+its first and last, and counts the others). The run's resolved config is every piece's ``config`` metadata; when it
 finishes a piece the recorder adds ``counts`` (messages per channel), ``rejected`` (per rejected
-channel and reason), ``seq_gaps`` (per rollout and fitness key), ``skipped`` (weights broadcasts
-not archived) and ``seq_next`` (where each key's sequence stands); at the end it writes the
+channel and reason), ``rejected_skipped``, ``seq_gaps`` (per rollout and fitness key), ``skipped`` (weights
+broadcasts not archived) and ``seq_next`` (where each key's sequence stands); at the end it writes the
 whole archive's totals into ``recorder_summary.json``. It stops on STOP (which it archives too) or when
-the launcher leaves, then finishes the open piece.
+the launcher leaves, then finishes the open piece; and, its archive finished, with an error naming the free
+space, once the archive's filesystem has less than ``--record.min-free-mb`` free (checked every second).
 
 The archive is written in pieces (``common/archive/pieces.py``): ``archive.mcap``, then, after a split
 (``--record.split-mb``, ``--record.split-s``) or a restart, ``archive_0001.mcap``, ... with
@@ -34,7 +37,7 @@ from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 
-from lanebus.common.archive.mcap_file import ArchiveWriter, read_messages, read_metadata
+from lanebus.common.archive.mcap_file import ArchiveError, ArchiveWriter, read_messages, read_metadata
 from lanebus.common.archive.pieces import ArchivePiece, PieceLog
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
@@ -42,6 +45,7 @@ from lanebus.common.bus.role import Role
 from lanebus.common.bus.validation import MAX_SEQ_JUMP, accepted_actor_ids
 from lanebus.common.config import RunConfig
 from lanebus.common.config.options import dumps_json
+from lanebus.deploy.archive.recorder_limits import DiskGuard, RejectedBudget
 
 __all__ = ["Recorder", "run_recorder"]
 
@@ -92,16 +96,24 @@ class Recorder(Role):
         self.next_seq: dict[str, int] = {}
         self.seq_gaps: Counter[str] = Counter()
         self.skipped: Counter[str] = Counter()  # weights broadcasts not archived (--record.weights-every)
+        self.rejected_skipped: Counter[str] = Counter()  # refused payloads over the budget: counted, not archived
+        rc = cfg.record
+        self.budget = RejectedBudget(rc.rejected_per_min, rc.rejected_mb_per_min)
+        self.disk = DiskGuard(self.path, rc.min_free_mb)
+        self.disk_low = ""  # why the recorder stopped for want of disk space
+        self.disk_skipped = 0  # messages that came after that, not archived
         self._held: tuple[str, bytes, int] | None = None  # the newest weights broadcast, not archived (yet)
         self._piece_weights = 0  # weights broadcasts received since the piece opened
         self._opened_at = 0.0
-        self._at_open: tuple[Counter, Counter, Counter] = (Counter(), Counter(), Counter())
+        self._at_open: tuple[Counter, ...] = (Counter(), Counter(), Counter(), Counter())
         split_bytes = int(cfg.record.split_mb * 1e6)  # small pieces get small chunks, so a piece ends near its size
         self._chunk_size = min(1 << 20, max(1 << 12, split_bytes // 8)) if split_bytes else 1 << 20
 
     def setup(self) -> None:
         self.actor_ids = accepted_actor_ids(self.cfg)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if why := self.disk.low(force=True):
+            raise ArchiveError(f"{why}: the recorder did not start; free some space (or lower the margin)")
         self.pieces = PieceLog.resume(self.path, self.cfg.run)  # earlier recorders' pieces: read, never changed
         earlier = self.pieces.pieces()
         if earlier:
@@ -143,6 +155,7 @@ class Recorder(Role):
                 for reason, n in json.loads(reasons).items():
                     self.rejected[(channel, reason)] += int(n)
             self.skipped.update({k: int(v) for k, v in md.get("skipped", {}).items()})
+            self.rejected_skipped.update({k: int(v) for k, v in md.get("rejected_skipped", {}).items()})
 
     def _open_piece(self) -> None:
         k, path = self.pieces.next_piece()
@@ -157,7 +170,8 @@ class Recorder(Role):
         self.archive.start_flush_timer()  # a killed recorder loses at most flush_seconds (1 s)
         self.pieces.opened(k)
         self.piece, self._opened_at, self._piece_weights = k, time.monotonic(), 0
-        self._at_open = (Counter(self.rejected), Counter(self.seq_gaps), Counter(self.skipped))
+        self._at_open = (Counter(self.rejected), Counter(self.seq_gaps), Counter(self.skipped),
+                         Counter(self.rejected_skipped))
 
     def _due(self) -> str:
         """Why the open piece should end before the next message ('' if it should not)."""
@@ -177,7 +191,7 @@ class Recorder(Role):
             key, data, t = self._held
             self._held = None
             self._write(key, data, t)
-        rejected0, gaps0, skipped0 = self._at_open
+        rejected0, gaps0, skipped0, rejected_skipped0 = self._at_open
         rejected: dict[str, dict[str, int]] = {}
         for (key, reason), n in sorted((self.rejected - rejected0).items()):
             rejected.setdefault(key, {})[reason] = n
@@ -187,10 +201,21 @@ class Recorder(Role):
         w.add_metadata("rejected", {k: json.dumps(v) for k, v in rejected.items()})
         w.add_metadata("seq_gaps", {k: str(v) for k, v in sorted((self.seq_gaps - gaps0).items()) if v})
         w.add_metadata("skipped", {k: str(v) for k, v in sorted(skipped.items())})
+        w.add_metadata("rejected_skipped",
+                       {k: str(v) for k, v in sorted((self.rejected_skipped - rejected_skipped0).items())})
         w.add_metadata("seq_next", {k: str(v) for k, v in sorted(self.next_seq.items())})
         w.finish()
         self.pieces.closed(self.piece, because, w.start_ns, w.end_ns, w.total,
                            weights_skipped=sum(skipped.values()))
+
+    def _reject(self, key: str, data: bytes, t: int, reason: str) -> None:
+        """A refused payload: counted by reason, and its bytes archived raw while its channel's budget lasts."""
+        channel = keys.rejected_channel(key)
+        self.rejected[(channel, reason)] += 1
+        if self.budget.take(channel, len(data)):
+            self._write(channel, data, t, raw=True)
+        else:
+            self.rejected_skipped[channel] += 1
 
     def _write(self, key: str, data: bytes, log_time_ns: int, raw: bool = False) -> None:
         self.archive.add(key, data, log_time_ns, raw=raw)
@@ -230,6 +255,8 @@ class Recorder(Role):
                 wire.rollout_arrays(msg)
         except wire.WireError as exc:
             return exc.kind
+        except ValueError:  # nothing known raises one; a payload must never vanish from the archive uncounted
+            return "bad_value"
         if isinstance(msg, (wire.Rollout, wire.Fitness)):
             self._track_seq(key, int(msg.seq))
         return ""
@@ -253,6 +280,9 @@ class Recorder(Role):
             t = time.time_ns()
             if self._closed:
                 return
+            if self.disk_low:  # stopping for want of space: what is still in flight is counted, not written
+                self.disk_skipped += 1
+                return
             because = self._due()
             if because:
                 self._close_piece(because)
@@ -261,13 +291,11 @@ class Recorder(Role):
                 keys.message_type(key)
             except ValueError as exc:  # not a lanebus data key: no schema to store it under
                 self.bus.drops.drop("unknown_key", key, str(exc))
-                self.rejected[(keys.rejected_channel(key), "unknown_key")] += 1
-                self._write(keys.rejected_channel(key), data, t, raw=True)
+                self._reject(key, data, t, "unknown_key")
                 return
             reason = self._check(key, data)
             if reason:
-                self.rejected[(keys.rejected_channel(key), reason)] += 1
-                self._write(keys.rejected_channel(key), data, t, raw=True)
+                self._reject(key, data, t, reason)
             elif key == keys.weights(self.cfg.run) and self.cfg.record.weights_every > 1:
                 self._weights(key, data, t)
             else:
@@ -281,6 +309,7 @@ class Recorder(Role):
                 size += self.archive.bytes_written  # the open piece, up to its last finished chunk
             return {"recorder/messages": float(sum(self.counts.values())), "recorder/channels": float(len(self.counts)),
                     "recorder/rejected": float(sum(self.rejected.values())),
+                    "recorder/rejected_skipped": float(sum(self.rejected_skipped.values())),
                     "recorder/pieces": float(len(entries)), "recorder/bytes": float(size),
                     "recorder/seq_gaps": float(sum(self.seq_gaps.values())),
                     "recorder/weights_skipped": float(sum(self.skipped.values()))}
@@ -290,7 +319,13 @@ class Recorder(Role):
             self.ready.set()
         while not self.stop.wait(0.2):
             self.tick()
-        time.sleep(self.grace_s)  # messages already in flight from other roles
+            if why := self.disk.low():
+                with self._lock:
+                    self.disk_low = f"{why}: the recorder finished its archive and stopped"
+                log.error("recorder: %s", self.disk_low)
+                self.request_stop("the archive's filesystem is nearly full")
+        if not self.disk_low:
+            time.sleep(self.grace_s)  # messages already in flight from other roles
 
     def summary(self) -> dict:
         """The whole archive: every piece, those of earlier recorders of the run included."""
@@ -301,6 +336,8 @@ class Recorder(Role):
             return {"counts": dict(sorted(self.counts.items())), "rejected": rejected,
                     "seq_gaps": {k: v for k, v in sorted(self.seq_gaps.items()) if v},
                     "skipped": dict(sorted(self.skipped.items())), "weights_every": self.cfg.record.weights_every,
+                    "rejected_skipped": dict(sorted(self.rejected_skipped.items())),
+                    **({"disk_low": self.disk_low, "disk_skipped": self.disk_skipped} if self.disk_low else {}),
                     "pieces": [e["file"] for e in self.pieces.data["pieces"]], "index": self.pieces.index.name}
 
     def finish(self) -> dict:
@@ -343,7 +380,11 @@ def run_recorder(cfg: RunConfig, path: str | Path, compression: str = "zstd", gr
                  ready: threading.Event | None = None) -> dict:
     """Record until STOP (or the launcher leaves) into the archive whose first piece is ``path`` (a later
     recorder of the same path adds pieces); returns the whole archive's summary (counts per channel,
-    rejected payloads, sequence gaps, skipped weights, pieces)."""
+    rejected payloads, sequence gaps, skipped weights, pieces). ArchiveError, its archive finished, if it
+    stopped for want of disk space (--record.min-free-mb)."""
     recorder = Recorder(cfg, path, compression, grace_s, ready)
     recorder.run()
+    if recorder.disk_low:  # its archive is finished; the exit code says the run lost its recorder
+        raise ArchiveError(f"{recorder.disk_low}; free some space (or lower the margin) and start it again: it "
+                           "writes the next piece")
     return recorder.final_summary

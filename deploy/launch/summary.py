@@ -62,7 +62,8 @@ def _archive_check(run: str, learner: dict, recorder: dict) -> dict:
         missing["fitness"] = int(learner["search/fitness_received"] - fitness)
     return {"complete": not missing, "missing": missing, "seq_gaps": recorder.get("seq_gaps", {}),
             "messages": sum(counts.values()), "pieces": len(recorder.get("pieces", [])) or 1,
-            "weights_skipped": sum(recorder.get("skipped", {}).values())}
+            "weights_skipped": sum(recorder.get("skipped", {}).values()),
+            "rejected_skipped": sum(recorder.get("rejected_skipped", {}).values())}
 
 
 def _remote_archive(others: dict[str, dict]) -> dict:
@@ -94,6 +95,9 @@ def format_summary(summary: dict) -> str:
                      f"{RunFolder(Path(summary['archive']).parent).archive_index}")
     if check.get("weights_skipped"):
         lines.append(f"{check['weights_skipped']} weights broadcasts not archived (--record.weights-every)")
+    if check.get("rejected_skipped"):
+        lines.append(f"{check['rejected_skipped']} refused payloads counted but not archived (--record.rejected-per-min, "
+                     "--record.rejected-mb-per-min)")
     if summary.get("rejected"):
         lines.append("rejected messages (counted, never used): " + "; ".join(
             f"{who}: " + ", ".join(f"{k} {v}" for k, v in reasons.items())

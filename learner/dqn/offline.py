@@ -30,7 +30,7 @@ from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
 from lanebus.common.bus.validation import RolloutLimits, check_rollout_contents, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
-from lanebus.common.config import RunConfig
+from lanebus.common.config import LimitsConfig, RunConfig
 from lanebus.common.config.options import dumps_json, to_dict
 from lanebus.common.envs.factory import env_spec, make_env
 from lanebus.common.threads import set_single_thread
@@ -82,9 +82,12 @@ def _rollout_channel(topic: str) -> bool:
 
 
 def load_rollouts(sources: list[str | Path], obs_shape: tuple[int, ...], n_actions: int,
-                  episode_steps: int, progress: bool = False) -> OfflineData:
-    """Every valid Rollout of ``sources``, once each (``progress``: a bar over the rollouts read)."""
-    limits = RolloutLimits(tuple(obs_shape), n_actions, 65536, episode_steps, episode_steps)
+                  episode_steps: int, progress: bool = False, bounds: LimitsConfig | None = None) -> OfflineData:
+    """Every valid Rollout of ``sources``, once each (``progress``: a bar over the rollouts read; ``bounds``:
+    the run's ``--limits.*``, else their defaults)."""
+    bounds = bounds or LimitsConfig()
+    limits = RolloutLimits(tuple(obs_shape), n_actions, 65536, episode_steps, episode_steps,
+                           max_reward=bounds.max_reward, max_observation=bounds.max_observation)
     data, seen = OfflineData(), set()
     bar = tqdm(total=_rollouts_in(sources) if progress else None, unit="rollout", desc="load rollouts",
                disable=not progress, dynamic_ncols=True)
@@ -123,7 +126,7 @@ def learn_offline(cfg: RunConfig, sources: list[str | Path], run_dir: str | Path
     obs_shape, n_actions = env_spec(env)
     episode_steps = max_episode_steps(env)
     env.close()
-    data = load_rollouts(sources, obs_shape, n_actions, episode_steps, progress=progress)
+    data = load_rollouts(sources, obs_shape, n_actions, episode_steps, progress=progress, bounds=cfg.limits)
     if data.steps == 0:
         raise ArchiveError(f"no usable rollouts in {[str(s) for s in sources]} for this env ({cfg.env.id}, "
                          f"observations {obs_shape}); left out: {data.left_out or 'none'}")

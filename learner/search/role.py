@@ -24,6 +24,7 @@ from lanebus.common import perturbation
 from lanebus.common.archive.run_folder import RunFolder
 from lanebus.common.bus import keys, wire
 from lanebus.common.bus.role import Role
+from lanebus.common.bus.session import check_fits
 from lanebus.common.bus.validation import accepted_actor_ids, max_episode_steps
 from lanebus.common.bus.weights import save_checkpoint, to_message
 from lanebus.common.config import RunConfig, auto_actor_count
@@ -79,6 +80,7 @@ class SearchLearner(Role):
         self.n_actors = auto_actor_count(self.cfg.actors)
         self.inbox = FitnessInbox(accepted_actor_ids(self.cfg), self.sc.episodes_per_candidate * episode_steps)
         self.current_weights = self._weights_message(0)
+        check_fits(self.cfg.bus, self.current_weights.ByteSize(), "the weights message")
 
     def declare(self) -> None:
         run, bus = self.cfg.run, self.bus

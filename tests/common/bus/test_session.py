@@ -11,16 +11,9 @@ from lanebus.common.bus.credentials import RunCredentials
 from lanebus.common.bus.observers import OBSERVER_ZIDS
 from lanebus.common.bus.session import Bus, BusError
 from lanebus.common.config import BusConfig
-from tests.helpers import credentials_of_a_dead_launcher
+from tests.helpers import credentials_of_a_dead_launcher, wait_until
 
-
-def _wait(pred, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
+_wait = wait_until
 
 
 def test_malformed_messages_are_counted_and_dropped_never_fatal(router):

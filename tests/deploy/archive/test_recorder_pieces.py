@@ -22,7 +22,7 @@ from lanebus.common.bus import keys, wire
 from lanebus.common.bus.session import Bus
 from lanebus.common.config import BusConfig, RecordConfig, RunConfig
 from lanebus.common.config.options import dumps_json
-from lanebus.deploy.archive.recorder import Recorder
+from tests.deploy.archive.recorder_thread import RecorderThread
 from tests.helpers import ROOT
 
 RUN = "pieces"
@@ -44,27 +44,8 @@ def _stop(bus: Bus) -> None:
     bus.publisher(keys.control(RUN)).put(wire.encode(wire.Control(command=wire.Control.STOP, reason="test")))
 
 
-class _InThread:
-    """A Recorder role on a thread of this process; ``join()`` returns its summary."""
-
-    def __init__(self, cfg: RunConfig, path: Path):
-        self.ready, self.error, self.recorder = threading.Event(), [], Recorder(cfg, path, grace_s=0.5)
-        self.recorder.ready = self.ready
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-        assert self.ready.wait(30), self.error
-
-    def _run(self) -> None:
-        try:
-            self.recorder.run()
-        except BaseException as exc:  # noqa: BLE001 -- shown by the test
-            self.error.append(exc)
-            self.ready.set()
-
-    def join(self) -> dict:
-        self.thread.join(30)
-        assert not self.thread.is_alive() and not self.error, self.error
-        return self.recorder.final_summary
+def _InThread(cfg, path):
+    return RecorderThread(cfg, path, grace_s=0.5)
 
 
 def _rollout_seqs(messages) -> dict[str, list[int]]:
