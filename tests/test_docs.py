@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -165,7 +166,7 @@ lanebus() {
   local verb=$1
   case "$verb" in
     train)
-      local size=(--steps 300 --eval.episodes 2 --eval.select-every 0)
+      local size=(--steps 300 --eval.episodes 2 --eval.select-every 0 --eval.planner false)
       _has --actors "$@" || _has --cores "$@" || size+=(--actors 1)
       _has --resume "$@" && size=(--steps 600)
       if [[ -n "${WATCHED:-}" ]]; then  # "terminal 1" of a block that watches it: up until the block ends (Ctrl-C)
@@ -174,8 +175,8 @@ lanebus() {
         timeout 300 "$(type -P lanebus)" "$@" "${size[@]}" --quiet $(_bus "$@") & BG_RUNS+=($!)
       else command lanebus "$@" "${size[@]}" --quiet $(_bus "$@"); fi ;;
     collect) command lanebus "$@" --steps 200 --quiet $(_bus "$@") ;;
-    eval) command lanebus "$@" --eval.episodes 2 ;;
-    learn) command lanebus "$@" --offline.updates 200 --eval.episodes 2 --quiet ;;
+    eval) command lanebus "$@" --eval.episodes 2 --eval.planner false ;;
+    learn) command lanebus "$@" --offline.updates 200 --eval.episodes 2 --eval.planner false --quiet ;;
     router) _has --bus.listen "$@" || set -- "$@" --bus.listen "$EP"; _bg command lanebus "$@"; sleep 3 ;;
     record) _bg command lanebus "$@" $(_connect "$@"); sleep 3 ;;
     actor) _bg command lanebus "$@" $(_connect "$@") ;;
@@ -206,12 +207,12 @@ bench_size() {
     bench/policy_forward.py) echo --calls 100 --repeats 1 --env-steps 50 ;;
     bench/broadcast_latency.py) echo --actors-list 2 --steps 1000 ;;
     bench/sb3_side_by_side.py) echo --steps 300 --episodes 2 --actors 1 ;;
-    bench/lane_switch_figures.py) echo -- --steps 300 --eval.episodes 2 --eval.select-every 0 ;;
+    bench/lane_switch_figures.py) echo -- --steps 300 --eval.episodes 2 --eval.select-every 0 --eval.planner false ;;
     bench/lane_share.py|bench/best_vs_last.py) echo --episodes 2 ;;
     bench/planner_room.py) echo --seeds 1 --horizon 1 --processes 1 -- --env.duration 3 ;;
     bench/task_room.py) echo --only default --seeds 1 --horizon 1 --processes 1 ;;
     bench/references.py) echo --check ;;
-    bench/learning.py) echo --steps 300 --eval.episodes 2 --eval.select-every 0 --actors 1 ;;  # after its --
+    bench/learning.py) echo --steps 300 --eval.episodes 2 --eval.select-every 0 --eval.planner false --actors 1 ;;  # after its --
     bench/report.py) echo --quick ;;
   esac
 }
@@ -229,6 +230,16 @@ _NEEDS = {"multi-host.md": ("deploying.md", "mkdir -p secrets")}
 
 def _endpoints(cmd: str) -> str:
     return re.sub(r"\b(tcp|tls|quic)/[\w.\[\]:-]+:\d+", r"\1/127.0.0.1:$LANEBUS_TEST_PORT", cmd)
+
+
+_NETNS = ["unshare", "-rn", "sh", "-c", 'ip link set lo up && exec "$@"', "sh"]
+
+
+def _netns() -> list[str]:
+    """A page's commands in a network namespace of their own (loopback only) where this machine allows one, so
+    that two pages run side by side never meet on a port their commands leave at its default; else nothing."""
+    usable = shutil.which("unshare") and subprocess.run([*_NETNS, "true"], capture_output=True).returncode == 0
+    return _NETNS if usable else []
 
 
 def _script(page: Path) -> str:
@@ -264,6 +275,6 @@ def test_each_pages_commands_run_in_order(page, tmp_path):
         (work / name).symlink_to(ROOT / name)
     (work / "docs" / "figures").mkdir(parents=True)
     env = {**os.environ, "LANEBUS_TEST_PORT": str(free_port()), "COLUMNS": "120"}
-    res = subprocess.run(["bash", "-c", _script(page)], cwd=work, capture_output=True, text=True, timeout=900, env=env)
+    res = subprocess.run([*_netns(), "bash", "-c", _script(page)], cwd=work, capture_output=True, text=True, timeout=900, env=env)
     last = res.stderr.rfind(">>> ")
     assert res.returncode == 0, f"exit {res.returncode} after {res.stderr[last:][:3000] if last >= 0 else page.name}"

@@ -21,6 +21,7 @@ import json
 import math
 import multiprocessing
 import os
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -201,6 +202,21 @@ def evaluated_references(cfg: RunConfig) -> list[tuple[str, tuple]]:
     return refs
 
 
+def _spawn_pool(processes: int):
+    """A pool of spawned workers. A script read from standard input (``python -``) has ``__main__.__file__``
+    '<stdin>', which each spawned worker would try to run and die on, restarted by the pool forever: that name is
+    hidden while the workers start (they need nothing of ``__main__``)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None or os.path.isfile(path):
+        return multiprocessing.get_context("spawn").Pool(processes)
+    del main.__file__
+    try:
+        return multiprocessing.get_context("spawn").Pool(processes)
+    finally:
+        main.__file__ = path
+
+
 def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
     if processes <= 1:
         results = []
@@ -208,7 +224,7 @@ def _run_jobs(jobs, processes: int, progress) -> list[list[dict]]:
             results.append(_play_chunk(job))
             progress(len(job[2]))
         return results
-    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+    with _spawn_pool(processes) as pool:
         results = []
         for job, res in zip(jobs, pool.imap(_play_chunk, jobs)):
             results.append(res)

@@ -9,6 +9,7 @@ several benchmarks), so it is a slow-tier test.
 """
 
 import importlib.util
+import json
 import re
 import subprocess
 import sys
@@ -19,7 +20,7 @@ from tests.helpers import load_bench
 ROOT = Path(__file__).resolve().parents[2]
 SECTIONS = ("## Learning", "## Speed", "## What a default run prints", "## Test suite")
 # the stages this test runs for real: the default run and its pictures, one in-process bench, one bench of processes
-ONLY = ("task-room", "default-run", "seeds", "curves", "band", "driving", "env-speed", "ingest")
+ONLY = ("task-room", "default-run", "curves", "driving", "env-speed", "ingest")  # seeds, band: below
 
 
 def _report(monkeypatch):
@@ -77,8 +78,7 @@ def test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason(tmp_
     assert re.match(r"-?\d+% \(the best rule's", next(r for r in learning if r[0].startswith("share of the way"))[1])
     (room,) = [r for r in learning if r[0].startswith("room on task default")]
     assert re.match(difference + r" \(planner ", room[1]) and room[2].startswith("≥ +1.5")
-    over = next(r for r in learning if "over 2 training seeds 0–1" in r[0])
-    assert re.match(r"-?\d+\.\d\d \[-?\d+\.\d\d, -?\d+\.\d\d\]; IQM", over[1]), over
+
     # the speed rows this test ran: figures from the benches' own output
     fast = next(r for r in ran if r[0].startswith("fast ÷ stock"))
     assert re.match(r"\d+\.\d\d× \(", fast[1]) and fast[4] == "`python bench/env_speed.py --repeats 1 --episodes 1`"
@@ -92,7 +92,7 @@ def test_tiny_report_names_its_run_and_gives_every_row_a_figure_or_a_reason(tmp_
     printed = page.split("## What a default run prints", 1)[1].split("```text\n", 1)[1].split("\n```", 1)[0]
     assert printed.startswith("lanebus: run 'report-default'") and "evaluation over 2 fixed seeds" in printed
     assert re.search(r"dqn \(greedy\) vs always-stay: " + difference + r" \(paired s.e., seed by seed\)", printed)
-    for name in ("results_curves.png", "results_band.png", "results_driving.png"):
+    for name in ("results_curves.png", "results_driving.png"):
         assert f"](figures/{name})" in page
         assert (out.parent / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -107,3 +107,22 @@ def test_a_failing_benchmark_leaves_its_rows_failed_with_its_command_and_exit_co
     assert len(rows) == 3
     for what, figure, goal, met, command in rows:
         assert met == "failed" and figure.startswith("failed: exit code 2:") and "--repeats" in figure, figure
+
+
+def test_the_seeds_rows_read_bench_learnings_report(tmp_path, monkeypatch):
+    """The seeds stage's rows from a learning.json as bench/learning.py writes it (its own slow test runs it)."""
+    _report(monkeypatch)  # puts bench/ on sys.path for its parts
+    from report_core import Result
+    from report_parse import parse_seeds
+
+    (tmp_path / "learning").mkdir()
+    trained = {"policy": "dqn (greedy)", "mean_return": 31.2, "ci": [30.9, 31.5], "iqm": 31.4, "iqm_ci": [31.0, 31.7],
+               "crash_rate": 0.004, "share": 0.82}
+    against = {"best_rule": "guard-decides", "best_rule_return": 31.64, "per_seed": [{}] * 5, "beats": 4,
+               "mean_difference": 0.21, "ci": [0.05, 0.4]}
+    (tmp_path / "learning" / "learning.json").write_text(json.dumps(
+        {"seeds": [0, 1, 2, 3, 4], "episodes": 100, "policies": [trained], "against_best_rule": against}))
+    rows = parse_seeds(Result(rc=0, seconds=1.0, stdout="", stderr="", log=tmp_path / "log"), {"work": tmp_path, "shown": {"seeds": "cmd"}})
+    assert rows[0].what.startswith("dqn (greedy) over 5 training seeds 0–4")
+    assert rows[0].figure == "31.20 [30.90, 31.50]; IQM 31.40 [31.00, 31.70]; crash rate 0.4%; share 82%"
+    assert rows[1].figure.startswith("4 of 5; mean difference +0.21 [+0.05, +0.40]") and rows[1].met == "yes"

@@ -58,3 +58,18 @@ def test_a_real_evaluation_carries_each_policys_returns_in_seed_order_and_says_i
     trained = EvalResult(**{**results[0].as_dict(), "policy": "dqn (greedy)"})
     text = format_eval([trained.as_dict(), *(r.as_dict() for r in results)])
     assert "dqn (greedy) vs always-1" in text and "paired s.e., seed by seed" in text  # always-1: the best constant
+
+
+def test_an_evaluation_in_a_script_read_from_stdin_plays_in_its_worker_processes(tmp_path):
+    """``python -`` (a notebook cell piped in, the docs' Python blocks): its workers start and finish."""
+    import subprocess
+    import sys
+
+    script = ("from lanebus.actors.evaluation.evaluate import evaluate_run\n"
+              "from lanebus.common.config import RunConfig\n"
+              "from lanebus.common.config.options import from_dict\n"
+              "cfg = from_dict(RunConfig, {'env': {'id': 'CartPole-v1'}, 'eval': {'episodes': 4}})\n"
+              "print(len(evaluate_run(cfg, None, processes=2, cache=False)))\n")
+    res = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert res.returncode == 0 and res.stdout.strip() == "3", res.stderr[-2000:]

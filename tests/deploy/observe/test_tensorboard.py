@@ -21,6 +21,7 @@ from lanebus.common.bus.session import Bus
 from lanebus.deploy.cli.commands import main
 from lanebus.deploy.observe.tensorboard_events import RunWriter
 from lanebus.deploy.observe.tensorboard_export import LiveConfig, export_live
+from tests.helpers import wait_until
 
 T0 = 1_765_000_000_000_000_000  # ns
 S = 1_000_000_000
@@ -71,6 +72,14 @@ def read(folder) -> EventAccumulator:
 
 def points(acc, tag):
     return [(e.step, e.value) for e in acc.Scalars(tag)]
+
+
+def _written(folder, tag) -> int:
+    """How many points of ``tag`` the event files in ``folder`` hold so far."""
+    try:
+        return len(points(read(folder), tag)) if folder.is_dir() else 0
+    except KeyError:
+        return 0
 
 
 def f32(x: float) -> float:
@@ -188,13 +197,16 @@ def test_live_it_writes_each_message_as_it_comes_and_stops_when_the_run_ends(rou
             pubs = {"learner": learner.publisher(keys.metrics("live", "learner", 0)),
                     "actor": actor.publisher(keys.metrics("live", "actor", 0))}
             time.sleep(0.5)
+            folder = tmp_path / "tb" / "live"
             for i in range(4):
                 pubs["learner"].put(wire.encode(wire.Metrics(role="learner", id=0, wall_time=1000.0 + i,
                                                              values=learner_values(i))))
+                # two sessions keep no order between them: the actor's message i goes once the learner's is in,
+                # as an actor's metrics follow the learner's count of that moment
+                assert wait_until(lambda: _written(folder, "charts/mean_return") > i, 20)
                 pubs["actor"].put(wire.encode(wire.Metrics(role="actor", id=0, wall_time=1000.5 + i,
                                                            values=actor_values(0, i))))
                 time.sleep(0.05)
-            folder = tmp_path / "tb" / "live"
             while len(read(folder).Tags()["scalars"]) < 1 or len(points(read(folder), "actor0/actor/env_steps")) < 4:
                 assert time.monotonic() < deadline + 20, "the live events were not flushed"
                 time.sleep(0.1)
