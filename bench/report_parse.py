@@ -139,12 +139,18 @@ def parse_seeds(res: Result, ctx: dict) -> list[Row]:
     return rows
 
 
-def parse_band(res: Result, ctx: dict) -> list[Row]:
-    path = ctx["figures"] / "results_band.png"
-    if not path.is_file() or path.stat().st_size == 0:
-        raise StageError(f"lanebus plot --band wrote no {path}")
-    ctx["images"]["band"] = path
-    return []
+def _picture(key: str, tool: str) -> Callable[[Result, dict], list[Row]]:
+    """The parser of a stage whose figure is the picture figures/results_<key>.png that ``tool`` wrote."""
+    def parse(res: Result, ctx: dict) -> list[Row]:
+        path = ctx["figures"] / f"results_{key}.png"
+        if not path.is_file() or path.stat().st_size == 0:
+            raise StageError(f"{tool} wrote no {path}")
+        ctx["images"][key] = path
+        return []
+    return parse
+
+
+parse_band = _picture("band", "lanebus plot --band")
 
 
 def parse_cartpole(res: Result, ctx: dict) -> list[Row]:
@@ -158,12 +164,7 @@ def parse_cartpole(res: Result, ctx: dict) -> list[Row]:
                 ctx["shown"]["cartpole"])]
 
 
-def parse_curves(res: Result, ctx: dict) -> list[Row]:
-    path = ctx["figures"] / "results_curves.png"
-    if not path.is_file() or path.stat().st_size == 0:
-        raise StageError(f"lanebus plot wrote no {path}")
-    ctx["images"]["curves"] = path
-    return []
+parse_curves = _picture("curves", "lanebus plot")
 
 
 def parse_driving(res: Result, ctx: dict) -> list[Row]:
